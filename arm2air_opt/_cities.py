@@ -1,0 +1,261 @@
+"""Seeded procedural 3D cities in four families, and the named splits of the paper.
+
+A layout is drawn in base metres on a 30 m x 30 m square (1x) and then scaled: x and y by
+``scale_h``, heights, the workspace height and the altitude corridor by ``scale_v``; r_max
+and d_safe scale with ``scale_h``. The layout depends on (family, seed) only, so maps of one
+seed at different scales share their horizontal geometry exactly (the 2D/3D search-burden
+benchmark pairs them).
+
+Every map is certified at the target-domain scale (3x horizontal, 2x vertical): the
+straight gateway-target segment is blocked, and a chain of N relays exists (a verified
+chain from :func:`coarse_chain`). A draw that fails is redrawn deterministically; the
+number of redraws is kept in ``provenance.attempt``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._channel import ChannelModel
+from ._coarse import coarse_chain
+from ._errors import ScenarioError
+from ._geometry import Box, Building, ObstacleSet, segments_blocked
+from ._scenario import Provenance, Scenario, Workspace
+from ._validate import integer, positive, text
+
+__all__ = ["FAMILIES", "SPLITS", "TARGET_SCALE", "generate_city", "split_specs", "split_scenarios"]
+
+FAMILIES = ("uniform", "grid", "downtown", "highclutter")
+TARGET_SCALE = (3.0, 2.0)  # (horizontal, vertical): the paper's target domain
+
+_SIDE = 30.0               # base map side, m
+_HEIGHT = 8.0              # base workspace height, m
+_ALTITUDE = (1.5, 5.0)     # base altitude corridor, m
+_R_MAX = 4.5               # base range, m (13.5 m at 3x: the paper's ~9.5 m hops fit in it)
+_D_SAFE = 0.5              # base separation, m
+_CLEAR = 2.0               # base radius kept free of buildings around gateway and target, m
+_MAX_ATTEMPTS = 64
+_FAMILY_CODE = {name: i for i, name in enumerate(FAMILIES)}
+
+
+@dataclass(frozen=True)
+class _Split:
+    seeds: range
+    families: tuple[str, ...]  # cycled over the seeds
+
+
+SPLITS = {
+    "train": _Split(range(10_000, 10_090), ("uniform", "grid", "downtown")),
+    "val": _Split(range(20_000, 20_030), ("uniform", "grid", "downtown")),
+    "planning-test": _Split(range(30_000, 30_009), ("highclutter",)),
+    "comm-holdout": _Split(range(40_000, 40_030), ("downtown",)),
+}
+
+
+def split_specs(split: str) -> list[tuple[str, int]]:
+    """(family, seed) of every map of a named split; the splits' seeds are disjoint."""
+    if split not in SPLITS:
+        raise ScenarioError("split", split, f"must be one of {sorted(SPLITS)}")
+    spec = SPLITS[split]
+    return [(spec.families[i % len(spec.families)], seed) for i, seed in enumerate(spec.seeds)]
+
+
+def split_scenarios(split: str, *, relays: int = 7, scale_h: float = TARGET_SCALE[0],
+                    scale_v: float = TARGET_SCALE[1]) -> list[Scenario]:
+    return [generate_city(family, seed, relays=relays, scale_h=scale_h, scale_v=scale_v, split=split)
+            for family, seed in split_specs(split)]
+
+
+def generate_city(family: str, seed: int, *, relays: int = 7, scale_h: float = TARGET_SCALE[0],
+                  scale_v: float = TARGET_SCALE[1], split: str | None = None,
+                  n_buildings: int | None = None) -> Scenario:
+    """A certified map of ``family`` for ``seed`` (same arguments, same map, byte for byte).
+
+    ``n_buildings`` overrides the building count of the scattered families (``uniform``,
+    ``downtown``, ``highclutter``); beyond the family's usual count buildings get smaller.
+    """
+    family = text(family, "family")
+    if family not in FAMILIES:
+        raise ScenarioError("family", family, f"must be one of {list(FAMILIES)}")
+    seed = integer(seed, "seed", minimum=0)
+    relays = integer(relays, "relays", minimum=1)
+    scale_h, scale_v = positive(scale_h, "scale_h"), positive(scale_v, "scale_v")
+    if n_buildings is not None:
+        n_buildings = integer(n_buildings, "n_buildings", minimum=1)
+        if family == "grid":
+            raise ScenarioError("n_buildings", n_buildings, "the grid family sets its own count")
+    for attempt in range(_MAX_ATTEMPTS):
+        layout = _draw_layout(family, seed, attempt, n_buildings)
+        if n_buildings is not None and len(layout.buildings) != n_buildings:
+            continue  # the requested count did not fit in this draw
+        certified = _build(layout, family, seed, attempt, relays, *TARGET_SCALE, split)
+        if _certify(certified):
+            if (scale_h, scale_v) == TARGET_SCALE:
+                return certified
+            return _build(layout, family, seed, attempt, relays, scale_h, scale_v, split)
+    raise ScenarioError("seed", seed, f"no certifiable {family} map in {_MAX_ATTEMPTS} draws")
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Base-metre geometry: each building a list of boxes (lo, hi) as 3-tuples."""
+
+    buildings: list[list[tuple[tuple[float, ...], tuple[float, ...]]]]
+    gateway: tuple[float, float, float]
+    target: tuple[float, float, float]
+
+
+def _build(layout: _Layout, family, seed, attempt, relays, scale_h, scale_v, split) -> Scenario:
+    scale = np.array([scale_h, scale_h, scale_v])
+    buildings = tuple(
+        Building(tuple(Box(np.multiply(lo, scale), np.multiply(hi, scale)) for lo, hi in parts), f"b{i}")
+        for i, parts in enumerate(layout.buildings)
+    )
+    r_max = _R_MAX * scale_h
+    return Scenario(
+        gateway=np.multiply(layout.gateway, scale),
+        target=np.multiply(layout.target, scale),
+        buildings=buildings,
+        workspace=Workspace([0.0, 0.0, 0.0], [_SIDE * scale_h, _SIDE * scale_h, _HEIGHT * scale_v],
+                            _ALTITUDE[0] * scale_v, _ALTITUDE[1] * scale_v),
+        relays=relays,
+        r_max=r_max,
+        d_safe=_D_SAFE * scale_h,
+        channel=ChannelModel.paper(r_max_m=r_max),
+        provenance=Provenance(family=family, seed=seed, scale_h=scale_h, scale_v=scale_v,
+                              split=split, attempt=attempt),
+    )
+
+
+def _certify(scn: Scenario) -> bool:
+    blocked, _ = segments_blocked(scn.gateway[None], scn.target[None], scn.obstacles)
+    return len(blocked) > 0 and coarse_chain(scn).feasible
+
+
+# ---------------------------------------------------------------- layouts (base metres)
+
+def _draw_layout(family: str, seed: int, attempt: int, n_buildings: int | None) -> _Layout:
+    rng = np.random.default_rng(np.random.SeedSequence([seed, _FAMILY_CODE[family], attempt]))
+    z_lo, z_hi = _ALTITUDE
+    gateway = (0.15 * _SIDE, rng.uniform(0.4, 0.6) * _SIDE, z_lo)
+    target = (0.85 * _SIDE, rng.uniform(0.4, 0.6) * _SIDE, rng.uniform(z_lo + 0.25 * (z_hi - z_lo), z_hi - 0.25 * (z_hi - z_lo)))
+    keep_clear = [np.array(gateway[:2]), np.array(target[:2])]
+    draw = {"uniform": _uniform, "grid": _grid, "downtown": _downtown, "highclutter": _highclutter}[family]
+    return _Layout(draw(rng, keep_clear, n_buildings), gateway, target)
+
+
+def _tall(rng) -> float:
+    return rng.uniform(_ALTITUDE[1] + 0.5, _HEIGHT)
+
+
+def _low(rng) -> float:
+    return rng.uniform(0.8, _ALTITUDE[1] - 1.5)
+
+
+def _scattered(rng, keep_clear, count, typical, side_range, gap, low_fraction, centre=None, spread=None):
+    """``count`` non-overlapping boxes (``gap`` apart), uniform or Gaussian about ``centre``.
+
+    More buildings than the family's ``typical`` count are made smaller (sizes and gaps
+    shrink by sqrt(typical / count)), so that a denser city still fits.
+    """
+    shrink = min(1.0, float(np.sqrt(typical / count)))
+    side_range, gap = (side_range[0] * shrink, side_range[1] * shrink), gap * shrink
+    placed: list[tuple[float, float, float, float]] = []
+    for _ in range(60 * count):
+        if len(placed) == count:
+            break
+        w, d = rng.uniform(*side_range, size=2)
+        if centre is None:
+            cx, cy = rng.uniform(0.0, _SIDE, size=2)
+        else:
+            cx, cy = rng.normal(centre, spread)
+        rect = (cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2)
+        if _fits(rect, placed, gap, keep_clear):
+            placed.append(rect)
+    heights = [_low(rng) if rng.random() < low_fraction else _tall(rng) for _ in placed]
+    return placed, heights
+
+
+def _fits(rect, placed, gap, keep_clear) -> bool:
+    x0, y0, x1, y1 = rect
+    if x0 < 0 or y0 < 0 or x1 > _SIDE or y1 > _SIDE:
+        return False
+    for p in keep_clear:
+        nearest = np.clip(p, [x0, y0], [x1, y1])
+        if np.linalg.norm(nearest - p) < _CLEAR:
+            return False
+    return all(x0 >= q[2] + gap or x1 + gap <= q[0] or y0 >= q[3] + gap or y1 + gap <= q[1] for q in placed)
+
+
+def _boxes(rects, heights):
+    return [[((x0, y0, 0.0), (x1, y1, h))] for (x0, y0, x1, y1), h in zip(rects, heights)]
+
+
+def _uniform(rng, keep_clear, n):
+    rects, heights = _scattered(rng, keep_clear, n or int(rng.integers(14, 21)), 17, (2.0, 4.5), 1.2, 0.3)
+    return _boxes(rects, heights)
+
+
+def _highclutter(rng, keep_clear, n):
+    rects, heights = _scattered(rng, keep_clear, n or int(rng.integers(38, 49)), 43, (1.5, 3.2), 0.9, 0.2)
+    return _boxes(rects, heights)
+
+
+def _downtown(rng, keep_clear, n):
+    """Clustered about the gateway-target midpoint; taller towards the core."""
+    centre = (0.5 * _SIDE + rng.uniform(-1.5, 1.5), 0.5 * _SIDE + rng.uniform(-1.5, 1.5))
+    count = n or int(rng.integers(24, 33))
+    rects, _ = _scattered(rng, keep_clear, count, 28, (1.8, 4.0), 1.0, 0.0, centre, 0.2 * _SIDE)
+    heights = []
+    for x0, y0, x1, y1 in rects:
+        r = np.hypot((x0 + x1) / 2 - centre[0], (y0 + y1) / 2 - centre[1])
+        core = np.exp(-((r / (0.25 * _SIDE)) ** 2))
+        heights.append(min(_HEIGHT + 2.0, rng.uniform(2.0, 4.0) + 5.0 * core + rng.uniform(0.0, 1.5)))
+    buildings = _boxes(rects, heights)
+    return [_maybe_l_shape(rng, b) for b in buildings]
+
+
+def _grid(rng, keep_clear, _n):
+    """Blocks and streets; a block holds one, two or four lots, or stays open."""
+    street, block = rng.uniform(1.3, 1.8), rng.uniform(3.5, 4.5)
+    pitch = street + block
+    offset = rng.uniform(0.0, pitch, size=2)
+    buildings = []
+    for bx in np.arange(offset[0] - pitch, _SIDE, pitch):
+        for by in np.arange(offset[1] - pitch, _SIDE, pitch):
+            if rng.random() < 0.15:
+                continue
+            lots = _split_block((bx, by, bx + block, by + block), int(rng.choice([1, 2, 4])), rng)
+            for lot in lots:
+                if _fits(lot, [], 0.0, keep_clear):
+                    h = _low(rng) if rng.random() < 0.25 else _tall(rng)
+                    building = [((lot[0], lot[1], 0.0), (lot[2], lot[3], h))]
+                    buildings.append(_maybe_l_shape(rng, building) if len(lots) == 1 else building)
+    return buildings
+
+
+def _split_block(rect, lots: int, rng):
+    x0, y0, x1, y1 = rect
+    setback = rng.uniform(0.2, 0.4)
+    if lots == 1:
+        return [(x0, y0, x1, y1)]
+    xm, ym = (x0 + x1) / 2, (y0 + y1) / 2
+    if lots == 2:
+        if rng.random() < 0.5:
+            return [(x0, y0, xm - setback, y1), (xm + setback, y0, x1, y1)]
+        return [(x0, y0, x1, ym - setback), (x0, ym + setback, x1, y1)]
+    return [(x0, y0, xm - setback, ym - setback), (xm + setback, y0, x1, ym - setback),
+            (x0, ym + setback, xm - setback, y1), (xm + setback, ym + setback, x1, y1)]
+
+
+def _maybe_l_shape(rng, building):
+    """With probability 0.15, cut a corner off a box building: an L of two boxes (non-convex)."""
+    (lo, hi), = building
+    if rng.random() >= 0.15:
+        return building
+    x0, y0, _ = lo
+    x1, y1, h = hi
+    xc, yc = x0 + rng.uniform(0.45, 0.65) * (x1 - x0), y0 + rng.uniform(0.45, 0.65) * (y1 - y0)
+    return [((x0, y0, 0.0), (xc, y1, h)), ((xc, y0, 0.0), (x1, yc, h))]

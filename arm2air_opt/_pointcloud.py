@@ -1,0 +1,49 @@
+"""Obstacle point clouds sampled from building surfaces (the paper's 96 obstacle tokens)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._geometry import part_triangles
+from ._scenario import Scenario
+from ._validate import integer
+
+__all__ = ["obstacle_point_cloud"]
+
+_OVERSAMPLE = 16
+
+
+def obstacle_point_cloud(scenario: Scenario, n_points: int = 96, *, rng: np.random.Generator,
+                         spread: bool = True) -> np.ndarray:
+    """(n_points, 3) points on the buildings' surfaces (bottom faces excluded).
+
+    Points are drawn uniformly by area; with ``spread`` a cloud ``_OVERSAMPLE`` times larger
+    is thinned by farthest-point sampling, so that small buildings are not missed.
+    A map without buildings gives ``n_points`` copies of nothing: an empty (0, 3) array.
+    """
+    n_points = integer(n_points, "n_points", minimum=1)
+    tris = [t for b in scenario.buildings for part in b.parts for t in part_triangles(part)]
+    if not tris:
+        return np.zeros((0, 3))
+    tri = np.array(tris)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(normal, axis=1)
+    not_floor = normal[:, 2] / (2.0 * area) > -0.99  # floors face straight down; nothing sees them
+    tri, area = tri[not_floor], area[not_floor]
+    n_draw = n_points * _OVERSAMPLE if spread else n_points
+    pick = rng.choice(len(tri), size=n_draw, p=area / area.sum())
+    u, w = rng.random((2, n_draw))
+    flip = u + w > 1.0
+    u[flip], w[flip] = 1.0 - u[flip], 1.0 - w[flip]
+    t = tri[pick]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + w[:, None] * (t[:, 2] - t[:, 0])
+    return _farthest_points(pts, n_points, rng) if spread else pts
+
+
+def _farthest_points(pts: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    chosen = [int(rng.integers(len(pts)))]
+    dist = np.linalg.norm(pts - pts[chosen[0]], axis=1)
+    for _ in range(k - 1):
+        chosen.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.linalg.norm(pts - pts[chosen[-1]], axis=1))
+    return pts[chosen]

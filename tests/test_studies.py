@@ -1,0 +1,39 @@
+"""Studies run end to end on small inputs, write their files, and resume without duplicates."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from studies._runs import ResultsTable
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_map_survey_writes_results_and_resumes(tmp_path):
+    cmd = [sys.executable, "-m", "studies.map_survey", "--maps", "2", "--out", str(tmp_path), "--figure-maps", "1"]
+    first = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr
+    for name in ("results.csv", "summary.csv", "capacity.png", "chains.png", "run.json"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    rows = list(csv.DictReader((tmp_path / "results.csv").open()))
+    assert len(rows) == 4 and {r["method"] for r in rows} == {"straight-line", "coarse-grid"}
+    assert all(r["feasible"] == "True" for r in rows if r["method"] == "coarse-grid")
+    assert all(r["feasible"] == "False" for r in rows if r["method"] == "straight-line")
+    info = json.loads((tmp_path / "run.json").read_text())
+    assert info["config"]["maps"] == 2 and "numpy" in info["packages"] and info["host"]
+    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert len(list(csv.DictReader((tmp_path / "results.csv").open()))) == 4
+
+
+def test_results_table_refuses_a_file_with_other_columns(tmp_path):
+    path = tmp_path / "r.csv"
+    table = ResultsTable(path, ["a", "b"], ["a"])
+    table.add({"a": 1, "b": 2})
+    assert ResultsTable(path, ["a", "b"], ["a"]).has(a=1)
+    with pytest.raises(ValueError, match="columns"):
+        ResultsTable(path, ["a", "c"], ["a"])
