@@ -1,5 +1,5 @@
-"""arm2air_opt: scenarios, cities, channel, exact verification and (soon) refinement of
-relay UAV chains in 3D cities. Imports numpy/scipy (and, lazily, the solver backends) only.
+"""arm2air_opt: scenarios, cities, channel model and exact verification of relay UAV chains
+in 3D cities. Imports numpy and scipy (and matplotlib, lazily, for figures) only.
 
     import arm2air_opt as ao
     scn = ao.generate_city("downtown", seed=7)

@@ -171,7 +171,10 @@ def _read_chain(path: Path, scn: Scenario) -> np.ndarray:
 
 def _table(scn: Scenario, label: str, m: Metrics) -> str:
     n = scn.relays
-    name = lambda i: "g" if i == 0 else "t" if i == n + 1 else f"r{i}"  # noqa: E731
+
+    def name(i: int) -> str:
+        return "g" if i == 0 else "t" if i == n + 1 else f"r{i}"
+
     lines = [f"chain: {label}   N={n}   r_max={scn.r_max:g} m   d_safe={scn.d_safe:g} m   "
              f"c_min={scn.channel.min_rate_bps / 1e6:g} Mbit/s",
              f"{'hop':>4} {'from-to':>8} {'dist m':>9} {'LoS':>4} {'range':>6} {'Mbit/s':>9} {'rate':>5}"]

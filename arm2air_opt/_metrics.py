@@ -197,6 +197,9 @@ class Metrics:
 
     @classmethod
     def from_dict(cls, data: dict) -> "Metrics":
+        missing = [f.name for f in fields(cls) if not isinstance(data, dict) or f.name not in data]
+        if missing:
+            raise ChainError(f"metrics.{missing[0]}", None, "is missing")
         kwargs = {}
         for f in fields(cls):
             val = data[f.name]

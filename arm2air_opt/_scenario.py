@@ -99,7 +99,7 @@ class Scenario:
 
     ``r_max`` is the longest allowed hop and ``d_safe`` the least distance between any two
     nodes other than the gateway-target pair (metres). The minimum rate is
-    ``channel.min_rate_bps``.
+    ``channel.min_rate_bps``. ``dataclasses.replace(scn, relays=5)`` makes a validated copy.
     """
 
     gateway: np.ndarray
@@ -147,15 +147,6 @@ class Scenario:
     def obstacles(self) -> ObstacleSet:
         """All building parts packed for the vectorised LoS test (built once, cached)."""
         return ObstacleSet.from_buildings(self.buildings)
-
-    def with_changes(self, **changes) -> "Scenario":
-        """A copy with some fields replaced (validated again)."""
-        values = {name: getattr(self, name) for name in self.__dataclass_fields__}
-        unknown = set(changes) - set(values)
-        if unknown:
-            raise ScenarioError(sorted(unknown)[0], changes[sorted(unknown)[0]], "is not a Scenario field")
-        values.update(changes)
-        return Scenario(**values)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Scenario):

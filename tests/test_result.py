@@ -33,3 +33,11 @@ def test_status_parsing():
     assert ao.Status.parse("TIMEOUT") is ao.Status.TIMEOUT
     with pytest.raises(ao.InputError, match="status"):
         ao.Status.parse("done")
+
+
+def test_a_result_file_with_incomplete_metrics_is_an_input_error(wall):
+    m = ao.evaluate(wall, ao.straight_chain(wall))
+    data = ao.Result("x", ao.Status.INFEASIBLE, m.chain, m).to_dict()
+    del data["metrics"]["c_bot_bps"]
+    with pytest.raises(ao.InputError, match="metrics.c_bot_bps"):
+        ao.Result.from_dict(data)

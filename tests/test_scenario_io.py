@@ -57,6 +57,9 @@ def test_a_file_that_is_not_json(tmp_path):
     assert err.value.field == "file"
 
 
+TOP_LEVEL_KEYS = frozenset(_valid_dict())
+
+
 # Each mutation makes a valid scenario invalid; `field` is the error's expected field.
 def _set(path, value):
     def apply(d):
@@ -79,7 +82,7 @@ def _delete(path):
 NOT_A_NUMBER = st.sampled_from([float("nan"), float("inf"), float("-inf"), "3", None, [1.0], {"x": 1}, True])
 
 MUTATIONS = [
-    # (name, strategy of (mutation, expected field prefix))
+    # strategies of (mutate, expected field prefix), or of ((mutate, field), None)
     st.tuples(NOT_A_NUMBER.map(lambda v: _set(["r_max"], v)), st.just("r_max")),
     st.tuples(st.floats(max_value=0.0, allow_nan=False).map(lambda v: _set(["r_max"], v)), st.just("r_max")),
     st.tuples(st.floats(max_value=-1e-9, allow_nan=False).map(lambda v: _set(["d_safe"], v)), st.just("d_safe")),
@@ -106,7 +109,7 @@ MUTATIONS = [
     st.tuples(st.just(_set(["channel", "gain_db"], 3.0)), st.just("channel.gain_db")),
     st.tuples(st.sampled_from(["gateway", "r_max", "buildings", "channel", "workspace"]).map(
         lambda k: (_delete([k]), k)), st.just(None)),
-    st.tuples(st.text(min_size=1).filter(lambda k: k not in _valid_dict()).map(
+    st.tuples(st.text(min_size=1).filter(lambda k: k not in TOP_LEVEL_KEYS).map(
         lambda k: (_set([k], 1), k)), st.just(None)),
     st.tuples(st.just(_set(["buildings"], {"box": 1})), st.just("buildings")),
     st.tuples(st.sampled_from([1, "box", None, []]).map(lambda v: _set(["buildings", 0], v)), st.just("buildings[0]")),
@@ -196,3 +199,11 @@ def test_scenario_validation_without_files():
         wall_scenario(gateway=np.array([45.0, 45.0, 5.0]))
     with pytest.raises(ao.ScenarioError, match="altitude"):
         ao.Workspace([0, 0, 0], [1, 1, 1], 0.5, 0.5)
+
+
+def test_replace_makes_a_validated_copy(wall):
+    import dataclasses
+
+    assert dataclasses.replace(wall, relays=5).relays == 5
+    with pytest.raises(ao.ScenarioError, match="r_max"):
+        dataclasses.replace(wall, r_max=-1.0)
