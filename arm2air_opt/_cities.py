@@ -21,7 +21,7 @@ import numpy as np
 from ._channel import ChannelModel
 from ._coarse import coarse_chain
 from ._errors import ScenarioError
-from ._geometry import Box, Building, ObstacleSet, segments_blocked
+from ._geometry import Box, Building, segments_blocked
 from ._scenario import Provenance, Scenario, Workspace
 from ._validate import integer, positive, text
 

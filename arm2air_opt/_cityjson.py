@@ -34,7 +34,6 @@ not trivial.
 from __future__ import annotations
 
 import importlib.resources
-import json
 import warnings
 from pathlib import Path
 
@@ -172,11 +171,7 @@ def import_cityjson(
 
 
 def _read_document(path: Path) -> dict:
-    text = path.read_text(encoding="utf-8", errors="replace")
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ScenarioError("file", str(path), f"is not valid JSON ({err.msg} at line {err.lineno})") from None
+    doc = v.read_json(path)
     if not isinstance(doc, dict):
         raise ScenarioError("file", str(path), "is not a CityJSON object")
     if doc.get("type") != "CityJSON":
@@ -354,8 +349,8 @@ def _choose_endpoints(ws: Workspace, obstacles: ObstacleSet, relays: int, r_max:
 
     g = grid(-sep / 2, ws.z_min)
     t = grid(sep / 2, (ws.z_min + ws.z_max) / 2)
-    g_ok = ~_near(g.reshape(-1, 3), obstacles, d_safe).reshape(g.shape[:2])
-    t_ok = ~_near(t.reshape(-1, 3), obstacles, d_safe).reshape(t.shape[:2])
+    g_ok = (obstacles.building_containing(g.reshape(-1, 3), grow=d_safe) < 0).reshape(g.shape[:2])
+    t_ok = (obstacles.building_containing(t.reshape(-1, 3), grow=d_safe) < 0).reshape(t.shape[:2])
     ok = g_ok[:, :, None] & t_ok[:, None, :] & (np.abs(dw[:, None] - dw[None, :]) <= sep / 2)[None]
     i_u, i_g, i_t = np.nonzero(ok)
     if len(i_u) == 0:
@@ -370,11 +365,3 @@ def _choose_endpoints(ws: Workspace, obstacles: ObstacleSet, relays: int, r_max:
         if len(blocked):
             return starts[lo + blocked.min()], ends[lo + blocked.min()]
     return starts[0], ends[0]
-
-
-def _near(points: np.ndarray, obstacles: ObstacleSet, clearance: float) -> np.ndarray:
-    """(K,) bool: the point lies inside a part grown by ``clearance`` on every face."""
-    near = np.zeros(len(points), dtype=bool)
-    for a, b in zip(obstacles.a, obstacles.b):  # padded rows 0 . x <= 1 always hold
-        near |= np.all(points @ a.T < b + clearance, axis=1)
-    return near

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -11,11 +10,12 @@ import numpy as np
 
 from ._cities import FAMILIES, SPLITS, TARGET_SCALE, generate_city, split_specs
 from ._coarse import coarse_chain
-from ._errors import InputError
+from ._errors import ChainError, InputError
 from ._metrics import Metrics, as_chain, evaluate, straight_chain
 from ._result import Result, Status
 from ._scenario import Scenario
 from ._scenario_io import load_scenario, save_scenario
+from ._validate import read_json
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -158,10 +158,7 @@ def _chains(args, scn: Scenario) -> list[tuple[str, np.ndarray]]:
 
 
 def _read_chain(path: Path, scn: Scenario) -> np.ndarray:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise InputError(str(path), None, f"is not valid JSON ({err.msg})") from None
+    data = read_json(path, ChainError)
     if isinstance(data, dict):
         if "chain" not in data or data["chain"] is None:
             raise InputError(f"{path}.chain", None, "the Result holds no chain")

@@ -8,6 +8,7 @@ heuristic chain for tables. It is not one of the baselines (those live in ``base
 from __future__ import annotations
 
 import time
+from functools import cached_property
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -136,10 +137,14 @@ class _FreeGrid:
             weights.append(np.full(2 * len(a), w))
         return np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
 
+    @cached_property
+    def _free_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        flat = np.flatnonzero(self.free)
+        return flat, self.centres(flat)
+
     def _visible_cells(self, point: np.ndarray) -> np.ndarray:
         """Free cells within two cell diagonals of ``point`` that it sees."""
-        flat = np.flatnonzero(self.free)
-        centres = self.centres(flat)
+        flat, centres = self._free_cells
         near = np.linalg.norm(centres - point, axis=1) <= 4.0 * self.margin
         candidates, pts = flat[near], centres[near]
         blocked, _ = segments_blocked(np.broadcast_to(point, pts.shape), pts, self.scenario.obstacles)

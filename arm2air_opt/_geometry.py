@@ -65,13 +65,7 @@ class Box:
     def to_json(self) -> dict:
         return {"box": {"min": self.min.tolist(), "max": self.max.tolist()}}
 
-    def __eq__(self, other: object) -> bool:
-        return (
-            isinstance(other, Box)
-            and np.array_equal(self.min, other.min)
-            and np.array_equal(self.max, other.max)
-        )
-
+    __eq__ = v.dataclass_eq
     __hash__ = object.__hash__
 
 
@@ -131,9 +125,7 @@ class ConvexPolytope:
     def to_json(self) -> dict:
         return {"vertices": self.vertices.tolist()}
 
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, ConvexPolytope) and np.array_equal(self.vertices, other.vertices)
-
+    __eq__ = v.dataclass_eq
     __hash__ = object.__hash__
 
 
@@ -147,6 +139,15 @@ def box_triangles(box: Box) -> np.ndarray:
 
 def part_triangles(part: Part) -> np.ndarray:
     return box_triangles(part) if isinstance(part, Box) else part.triangles
+
+
+def part_footprint(part: Part) -> np.ndarray:
+    """The counter-clockwise xy outline of a part, shape (K, 2)."""
+    if isinstance(part, Box):
+        (x0, y0), (x1, y1) = part.min[:2], part.max[:2]
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    xy = part.vertices[:, :2]
+    return xy[ConvexHull(xy).vertices]  # scipy orders 2D hull vertices counter-clockwise
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,16 +182,13 @@ class Building:
 
     def contains(self, point, tol: float = LOS_TOL_M) -> bool:
         """True when ``point`` lies strictly inside a part (deeper than ``tol``)."""
-        p = np.asarray(point, dtype=float)
-        for part in self.parts:
-            a, b = part.halfspaces
-            if np.all(a @ p < b - tol):
-                return True
-        return False
+        return bool(self._packed.building_containing(point, -tol)[0] >= 0)
 
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, Building) and self.name == other.name and self.parts == other.parts
+    @cached_property
+    def _packed(self) -> "ObstacleSet":
+        return ObstacleSet.from_buildings((self,))
 
+    __eq__ = v.dataclass_eq
     __hash__ = object.__hash__
 
 
@@ -228,6 +226,17 @@ class ObstacleSet:
     @property
     def n_parts(self) -> int:
         return len(self.b)
+
+    def building_containing(self, points, grow: float = -LOS_TOL_M) -> np.ndarray:
+        """(M,) index of a building whose part, grown by ``grow`` metres on every face,
+        holds each of the (M, 3) points strictly inside; -1 where none does. The default
+        (shrunk by the LoS tolerance) makes a point on a face count as outside."""
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        found = np.full(len(pts), -1, dtype=np.int64)
+        for k in range(self.n_parts):  # one part at a time keeps memory at (M, F)
+            inside = np.all(pts @ self.a[k].T < self.b[k] + grow, axis=1) & (found < 0)
+            found[inside] = self.building_of_part[k]
+        return found
 
 
 # Pairs (segment, part) handled per vectorised chunk: bounds temporary memory to ~100 MB.

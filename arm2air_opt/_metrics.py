@@ -15,6 +15,7 @@ import numpy as np
 from ._errors import ChainError
 from ._geometry import LOS_TOL_M, segments_blocked
 from ._scenario import Scenario
+from ._validate import dataclass_eq
 
 __all__ = ["Metrics", "MetricsBatch", "evaluate", "evaluate_many", "as_chain", "straight_chain",
            "LENGTH_TOL_M", "RATE_RTOL"]
@@ -211,15 +212,7 @@ class Metrics:
             kwargs[f.name] = val
         return cls(**kwargs)
 
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, Metrics):
-            return NotImplemented
-        return all(
-            np.array_equal(getattr(self, f.name), getattr(other, f.name))
-            if isinstance(getattr(self, f.name), np.ndarray) else getattr(self, f.name) == getattr(other, f.name)
-            for f in fields(self)
-        )
-
+    __eq__ = dataclass_eq
     __hash__ = object.__hash__
 
 

@@ -9,9 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
-from ._geometry import Box
+from ._geometry import part_footprint
 from ._scenario import Scenario
 
 __all__ = ["PlanarMap", "planar_twin"]
@@ -47,7 +46,7 @@ def planar_twin(scenario: Scenario) -> PlanarMap:
     footprints, owners = [], []
     for i, bld in enumerate(scenario.buildings):
         for part in bld.parts:
-            footprints.append(_footprint(part))
+            footprints.append(part_footprint(part))
             owners.append(i)
     ws = scenario.workspace
     return PlanarMap(
@@ -58,12 +57,3 @@ def planar_twin(scenario: Scenario) -> PlanarMap:
         gateway=scenario.gateway[:2].copy(),
         target=scenario.target[:2].copy(),
     )
-
-
-def _footprint(part) -> np.ndarray:
-    if isinstance(part, Box):
-        (x0, y0), (x1, y1) = part.min[:2], part.max[:2]
-        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    xy = part.vertices[:, :2]
-    hull = ConvexHull(xy)  # scipy returns 2D hull vertices counter-clockwise
-    return xy[hull.vertices]

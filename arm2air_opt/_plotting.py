@@ -22,10 +22,9 @@ import math
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from ._errors import ChainError, ScenarioError
-from ._geometry import Box, ConvexPolytope, part_triangles
+from ._geometry import Box, ConvexPolytope, part_footprint, part_triangles
 from ._metrics import Metrics, as_chain, evaluate
 from ._scenario import Scenario, Workspace
 
@@ -208,22 +207,13 @@ def _draw_footprints(ax, scenario, cmap, norm):
     polys, tops = [], []
     for bld in scenario.buildings:
         for part in bld.parts:
-            polys.append(_footprint(part))
+            polys.append(part_footprint(part))
             tops.append(float(part.aabb[1][2]))
     order = np.argsort(tops, kind="stable")
     coll = PolyCollection([polys[k] for k in order], array=np.asarray(tops)[order], cmap=cmap,
                           norm=norm, edgecolors="0.25", linewidths=0.4, zorder=1)
     ax.add_collection(coll)
     return coll
-
-
-def _footprint(part) -> np.ndarray:
-    """The (K, 2) counter-clockwise xy outline of a part."""
-    if isinstance(part, Box):
-        (x0, y0, _), (x1, y1, _) = part.min, part.max
-        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    xy = part.vertices[:, :2]
-    return xy[ConvexHull(xy).vertices]
 
 
 def _draw_buildings_3d(ax, scenario, cmap, norm) -> None:

@@ -48,14 +48,7 @@ class Workspace:
         p = np.asarray(point, dtype=float)
         return bool(np.all(p >= self.min - tol) and np.all(p <= self.max + tol))
 
-    def __eq__(self, other: object) -> bool:
-        return (
-            isinstance(other, Workspace)
-            and np.array_equal(self.min, other.min)
-            and np.array_equal(self.max, other.max)
-            and (self.z_min, self.z_max) == (other.z_min, other.z_max)
-        )
-
+    __eq__ = v.dataclass_eq
     __hash__ = object.__hash__
 
 
@@ -128,16 +121,16 @@ class Scenario:
         object.__setattr__(self, "relays", v.integer(self.relays, "relays", minimum=1))
         object.__setattr__(self, "r_max", v.positive(self.r_max, "r_max"))
         object.__setattr__(self, "d_safe", v.non_negative(self.d_safe, "d_safe"))
-        for name, point in (("gateway", g), ("target", t)):
+        inside = self.obstacles.building_containing(np.stack([g, t]))
+        for name, point, i in (("gateway", g, inside[0]), ("target", t, inside[1])):
             if not self.workspace.contains(point):
                 raise ScenarioError(
                     name, point.tolist(),
                     f"lies outside the workspace [{self.workspace.min.tolist()}, {self.workspace.max.tolist()}]",
                 )
-            for i, bld in enumerate(buildings):
-                if bld.contains(point):
-                    label = f"building {i}" + (f" ({bld.name})" if bld.name else "")
-                    raise ScenarioError(name, point.tolist(), f"lies inside {label}")
+            if i >= 0:
+                label = f"building {i}" + (f" ({buildings[i].name})" if buildings[i].name else "")
+                raise ScenarioError(name, point.tolist(), f"lies inside {label}")
 
     @property
     def n_hops(self) -> int:
@@ -148,17 +141,5 @@ class Scenario:
         """All building parts packed for the vectorised LoS test (built once, cached)."""
         return ObstacleSet.from_buildings(self.buildings)
 
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, Scenario):
-            return NotImplemented
-        return (
-            np.array_equal(self.gateway, other.gateway)
-            and np.array_equal(self.target, other.target)
-            and self.buildings == other.buildings
-            and self.workspace == other.workspace
-            and (self.relays, self.r_max, self.d_safe) == (other.relays, other.r_max, other.d_safe)
-            and self.channel == other.channel
-            and self.provenance == other.provenance
-        )
-
+    __eq__ = v.dataclass_eq
     __hash__ = object.__hash__

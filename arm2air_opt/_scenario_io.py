@@ -24,6 +24,7 @@ from ._channel import ChannelModel
 from ._errors import ScenarioError, within
 from ._geometry import Box, Building, ConvexPolytope
 from ._scenario import Provenance, Scenario, Workspace
+from ._validate import read_json
 
 __all__ = ["scenario_to_dict", "scenario_from_dict", "save_scenario", "load_scenario", "scenario_to_json"]
 
@@ -70,13 +71,7 @@ def save_scenario(scn: Scenario, path: str | Path) -> Path:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario file. Malformed content raises :class:`ScenarioError`."""
-    path = Path(path)
-    text = path.read_text(encoding="utf-8", errors="replace")
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ScenarioError("file", str(path), f"is not valid JSON ({err.msg} at line {err.lineno})") from None
-    return scenario_from_dict(data)
+    return scenario_from_dict(read_json(path))
 
 
 def scenario_from_dict(data: object) -> Scenario:

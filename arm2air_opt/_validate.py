@@ -3,12 +3,15 @@ numpy values or raise :class:`ScenarioError` naming the field."""
 
 from __future__ import annotations
 
+import json
 import math
+from dataclasses import fields
 from numbers import Integral, Real
+from pathlib import Path
 
 import numpy as np
 
-from ._errors import ScenarioError
+from ._errors import InputError, ScenarioError
 
 
 def real(value: object, field: str) -> float:
@@ -89,3 +92,25 @@ def _require_numeric_leaves(value: object, field: str) -> None:
 
 def _fmt(shape: tuple[int | None, ...]) -> str:
     return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+
+
+def read_json(path: str | Path, error: type[InputError] = ScenarioError) -> object:
+    """The parsed content of a JSON file; text that is not JSON raises ``error`` on "file"."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8", errors="replace"))
+    except json.JSONDecodeError as err:
+        raise error("file", str(path), f"is not valid JSON ({err.msg} at line {err.lineno})") from None
+
+
+def dataclass_eq(self, other: object) -> bool:
+    """``__eq__`` for frozen dataclasses holding numpy arrays: field by field, arrays exactly."""
+    if type(other) is not type(self):
+        return NotImplemented
+    return all(_equal(getattr(self, f.name), getattr(other, f.name)) for f in fields(self))
+
+
+def _equal(a: object, b: object) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and np.array_equal(a, b)
+    return bool(a == b)

@@ -65,7 +65,7 @@ def test_planar_twin_has_the_same_footprints():
     pts = rng.uniform(scn.workspace.min[:2], scn.workspace.max[:2], (4000, 2))
     # a point is in a footprint exactly when it is under a building part
     lifted = np.c_[pts, np.full(len(pts), 0.01)]
-    under = np.array([any(b.contains(p) for b in scn.buildings) for p in lifted])
+    under = scn.obstacles.building_containing(lifted) >= 0
     assert np.array_equal(twin.contains(pts), under)
     np.testing.assert_array_equal(twin.gateway, scn.gateway[:2])
 
