@@ -1,20 +1,32 @@
-"""arm2air_opt: scenarios, cities, channel model and exact verification of relay UAV chains
-in 3D cities. Imports numpy and scipy (and matplotlib, lazily, for figures) only.
+"""arm2air_opt: relay UAV chains in 3D cities as an optimisation library: scenarios, cities,
+channel model, exact verification, free-space corridors, the mixed-integer corridor model
+(SCIP, HiGHS, Drake), the CasADi/IPOPT refinement NLP and ``solve()``. Imports numpy and
+scipy at import time; casadi, pydrake, pyscipopt, highspy (and matplotlib) when used. Never
+torch.
 
     import arm2air_opt as ao
     scn = ao.generate_city("downtown", seed=7)
     m = ao.evaluate(scn, ao.straight_chain(scn))
+    res = ao.solve(scn, method="arm2air", time_limit=30)
 """
 
 from ._channel import MIN_MODEL_DISTANCE_M, ChannelModel
 from ._cities import FAMILIES, SPLITS, TARGET_SCALE, generate_city, split_scenarios, split_specs
 from ._cityjson import CityJSONWarning, import_cityjson, shipped_city
 from ._coarse import coarse_chain
+from ._corridor_model import ConicMIP, CorridorProblem, build_corridor_problem, infer_assignment, to_conic_mip
+from ._corridors import (COVERAGE_SAMPLES, COVERAGE_SEED, Corridors, corridors_from_boxes,
+                         corridors_from_halfspaces, coverage_sample, free_space_corridors)
 from ._errors import ChainError, InputError, ScenarioError
 from ._geometry import LOS_TOL_M, Box, Building, ConvexPolytope, ObstacleSet, segments_blocked
 from ._planar import PlanarMap, planar_twin
 from ._plotting import plot_chains_grid, plot_scenario
 from ._pointcloud import obstacle_point_cloud
+from ._mi_backends import BACKENDS, EXACT_BACKENDS, CorridorSolution, solve_corridor_problem
+from ._nlp import NLPSolution, NLPWeights, RefinementNLP, refinement_nlp
+from ._refine import METHODS, RefineOptions, solve
+from ._warmstart import (ENTRY_POINT_GROUP, ChainStart, CoarseChainStart, StraightLineStart, WarmStart,
+                         default_warm_start)
 from ._metrics import LENGTH_TOL_M, RATE_RTOL, Metrics, MetricsBatch, as_chain, evaluate, evaluate_many, straight_chain
 from ._result import Result, Status
 from ._scenario import Provenance, Scenario, Workspace
@@ -39,4 +51,12 @@ __all__ = [
     "LENGTH_TOL_M", "LOS_TOL_M", "MIN_MODEL_DISTANCE_M", "RATE_RTOL", "Metrics", "MetricsBatch",
     "Result", "Status", "as_chain", "coarse_chain", "evaluate", "evaluate_many", "segments_blocked",
     "straight_chain",
+    # free-space corridors and the mixed-integer corridor model
+    "COVERAGE_SAMPLES", "COVERAGE_SEED", "Corridors", "corridors_from_boxes", "corridors_from_halfspaces",
+    "coverage_sample", "free_space_corridors",
+    "BACKENDS", "EXACT_BACKENDS", "ConicMIP", "CorridorProblem", "CorridorSolution", "build_corridor_problem",
+    "infer_assignment", "solve_corridor_problem", "to_conic_mip",
+    # refinement NLP, warm starts and solve()
+    "METHODS", "NLPSolution", "NLPWeights", "RefineOptions", "RefinementNLP", "refinement_nlp", "solve",
+    "ENTRY_POINT_GROUP", "ChainStart", "CoarseChainStart", "StraightLineStart", "WarmStart", "default_warm_start",
 ]

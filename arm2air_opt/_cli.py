@@ -1,4 +1,4 @@
-"""``python -m arm2air_opt``: generate, import-cityjson, evaluate, plot."""
+"""``python -m arm2air_opt``: generate, import-cityjson, evaluate, solve, plot."""
 
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ from ._cities import FAMILIES, SPLITS, TARGET_SCALE, generate_city, split_specs
 from ._coarse import coarse_chain
 from ._errors import ChainError, InputError
 from ._metrics import Metrics, as_chain, evaluate, straight_chain
+from ._mi_backends import BACKENDS
+from ._refine import METHODS
 from ._result import Result, Status
 from ._scenario import Scenario
 from ._scenario_io import load_scenario, save_scenario
@@ -63,6 +65,17 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--prior", type=Path, help="prior chain (for Move): Result JSON or list of points")
     e.add_argument("--json", action="store_true", help="print a Result as JSON instead of a table")
     e.set_defaults(run=_evaluate)
+
+    so = sub.add_parser("solve", help="refine a relay chain and write a Result (chain, status, metrics, timings)")
+    so.add_argument("scenario", type=Path)
+    so.add_argument("--warm", type=Path, help="warm-start chain: Result JSON or list of points "
+                    "(default: the best start available)")
+    so.add_argument("--prior", type=Path, help="prior chain X0 of the movement term (default: the warm start)")
+    so.add_argument("--method", choices=METHODS, default="arm2air", help="(default %(default)s)")
+    so.add_argument("--backend", choices=BACKENDS, help="mixed-integer backend (default scip)")
+    so.add_argument("--time-limit", type=float, default=30.0, help="seconds for the whole solve (default %(default)s)")
+    so.add_argument("--out", type=Path, required=True, help="Result JSON to write")
+    so.set_defaults(run=_solve)
 
     pl = sub.add_parser("plot", help="PNG with the planar and the 3D view of a scenario and chains")
     pl.add_argument("scenario", type=Path)
@@ -128,6 +141,24 @@ def _evaluate(args) -> int:
                     message="; ".join(metrics.violations(scn)))
     print(result.to_json() if args.json else _table(scn, label, metrics))
     return 0
+
+
+def _solve(args) -> int:
+    from ._refine import solve
+    from ._warmstart import ChainStart
+
+    scn = load_scenario(args.scenario)
+    warm = None if args.warm is None else ChainStart(_read_chain(args.warm, scn), name=args.warm.stem)
+    prior = None if args.prior is None else _read_chain(args.prior, scn)
+    result = solve(scn, prior=prior, warm_start=warm, method=args.method, backend=args.backend,
+                   time_limit=args.time_limit)
+    result.to_json(args.out)
+    m = result.metrics
+    summary = "" if m is None else (f", C_bot {m.c_bot_bps / 1e6:.3f} Mbit/s, D_max {m.d_max_m:.3f} m, "
+                                    f"delay {m.delay_s * 1e3:.1f} ms")
+    print(f"{args.out}  ({result.method}: {result.status.value}{summary}, "
+          f"{result.timings_s.get('total', 0.0):.3f} s)  {result.message}")
+    return 0 if result.feasible else 1
 
 
 def _plot(args) -> int:

@@ -30,6 +30,27 @@ def test_map_survey_writes_results_and_resumes(tmp_path):
     assert len(list(csv.DictReader((tmp_path / "results.csv").open()))) == 4
 
 
+def test_warmstart_study_writes_its_table_and_resumes(tmp_path):
+    cmd = [sys.executable, "-m", "studies.warmstart", "--maps", "1", "--backends", "scip", "--out", str(tmp_path)]
+    first = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    for name in ("results.csv", "summary.csv", "warmstart.png", "run.json"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    rows = list(csv.DictReader((tmp_path / "results.csv").open()))
+    starts = {r["start"] for r in rows}
+    assert {"cold-micp/scip", "cold-nlp", "warm-coarse", "fixed-assignment"} <= starts
+    certified = next(r for r in rows if r["start"] == "cold-micp/scip")
+    assert certified["feasible"] == "True" and abs(float(certified["gap_pct"])) < 1e-3
+    # Nothing reported feasible has a zero bottleneck, and no start beats the certified optimum.
+    for r in rows:
+        assert (r["feasible"] == "True") == (float(r["c_bot_mbps"]) > 0)
+        assert float(r["gap_pct"]) > -0.01, r
+    assert "median time s" in first.stdout
+    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert len(list(csv.DictReader((tmp_path / "results.csv").open()))) == len(rows)
+
+
 def test_results_table_refuses_a_file_with_other_columns(tmp_path):
     path = tmp_path / "r.csv"
     table = ResultsTable(path, ["a", "b"], ["a"])

@@ -1,0 +1,335 @@
+"""The mixed-integer corridor model, written once as data.
+
+Each hop h (x_h -> x_{h+1}, h = 0..N, x_0 = g, x_{N+1} = t) is assigned one convex free
+region r; both endpoints lie in r, so the whole segment is free of buildings. The longest
+hop D is an epigraph variable: since capacity falls with distance, minimising D maximises
+the bottleneck capacity. D <= r_max is the range constraint; the regions carry altitude,
+workspace and building clearance.
+
+    minimise    D
+    subject to  sum_r y[h, r] = 1                          (one region per hop)
+                A_r x_h <= b_r, A_r x_{h+1} <= b_r  if y[h, r] = 1
+                ||x_{h+1} - x_h|| <= D <= r_max
+                y[h, r] <= sum_{s ~ r} y[h+1, s]           (consecutive regions overlap)
+
+``CorridorProblem`` holds that model as arrays (regions, allowed assignments, endpoints,
+bounds). ``to_conic_mip`` writes it, in big-M or convex-hull form, as one backend-neutral
+mixed-integer second-order-cone program (``ConicMIP``) that every algebraic backend
+translates; the graph backend reads the ``CorridorProblem`` itself. Separation between relays
+is non-convex and left to the NLP polish.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+from ._corridors import Corridors
+from ._errors import InputError
+from ._scenario import Scenario
+
+__all__ = ["CorridorProblem", "ConicMIP", "FORMS", "build_corridor_problem", "infer_assignment"]
+
+FORMS = ("bigm", "hull")
+_CONTAIN_TOL = 1e-7
+
+
+@dataclass(frozen=True, eq=False)
+class CorridorProblem:
+    """The corridor model as data.
+
+    ``A`` (R, F, 3) and ``b`` (R, F): region r = {x : A[r] x <= b[r]}. ``allowed`` (N+1, R):
+    the regions hop h may use (reachability-pruned, optionally restricted near a warm chain).
+    ``adjacent`` (R, R): regions that share a point. ``lo``/``hi`` (3,): relay bounds.
+    ``region_lo``/``region_hi`` (R, 3): each region's bounding box.
+    """
+
+    gateway: np.ndarray
+    target: np.ndarray
+    n_relays: int
+    A: np.ndarray
+    b: np.ndarray
+    adjacent: np.ndarray
+    allowed: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    region_lo: np.ndarray
+    region_hi: np.ndarray
+    r_max: float
+    restriction: str = "none"
+
+    @property
+    def n_hops(self) -> int:
+        return self.n_relays + 1
+
+    @property
+    def n_regions(self) -> int:
+        return int(self.A.shape[0])
+
+    @property
+    def n_assignments(self) -> int:
+        return int(self.allowed.sum())
+
+    def empty_hops(self) -> list[int]:
+        return [int(h) for h in np.flatnonzero(~self.allowed.any(axis=1))]
+
+    def with_allowed(self, allowed: np.ndarray, restriction: str) -> "CorridorProblem":
+        return replace(self, allowed=np.asarray(allowed, dtype=bool) & self.allowed, restriction=restriction)
+
+    def restrict_near(self, corridors: Corridors, chain: np.ndarray, window: int = 1,
+                      rings: int = 0) -> "CorridorProblem":
+        """Only the regions near a chain: hop h may use the regions that hops h - window ..
+        h + window of the chain pass through or end in (so hops can slide along the chain's
+        route), grown ``rings`` steps in the overlap graph (so the route itself can shift)."""
+        chain = np.asarray(chain, dtype=float)
+        touched = corridors.touching_mask(chain[:-1], chain[1:])          # (N+1, R)
+        inside = corridors.contains(chain, tol=_CONTAIN_TOL)              # (N+2, R)
+        own = touched | inside[:-1] | inside[1:]
+        near = np.zeros_like(self.allowed)
+        for h in range(self.n_hops):
+            near[h] = own[max(h - window, 0):h + window + 1].any(axis=0)
+        adj = self.adjacent.astype(np.int32)
+        for _ in range(rings):
+            near = near | ((near.astype(np.int32) @ adj) > 0)
+        return self.with_allowed(near, f"near a chain: window {window}, {rings} ring(s)")
+
+    def fix_assignment(self, assignment) -> "CorridorProblem":
+        assignment = np.asarray(assignment, dtype=int)
+        if assignment.shape != (self.n_hops,):
+            raise InputError("assignment", assignment.tolist(), f"needs one region per hop ({self.n_hops})")
+        fixed = np.zeros_like(self.allowed)
+        fixed[np.arange(self.n_hops), assignment] = True
+        return self.with_allowed(fixed, "fixed assignment")
+
+    def region_halfspaces(self, assignment) -> tuple[np.ndarray, np.ndarray]:
+        """(A, b) of the assigned regions, shapes (N+1, F, 3) and (N+1, F)."""
+        assignment = np.asarray(assignment, dtype=int)
+        return self.A[assignment], self.b[assignment]
+
+
+def build_corridor_problem(scenario: Scenario, corridors: Corridors) -> CorridorProblem:
+    """The full (unrestricted) model, with every assignment pruned that no chain of
+    hops of at most r_max could use: hop h starts h hops from g and ends N - h hops from t."""
+    g, t, n = scenario.gateway, scenario.target, scenario.relays
+    ws = scenario.workspace
+    lo = np.array([ws.min[0], ws.min[1], ws.z_min])
+    hi = np.array([ws.max[0], ws.max[1], ws.z_max])
+    if corridors.lo is not None:
+        region_lo, region_hi = corridors.lo, corridors.hi
+    else:
+        region_lo, region_hi = _polytope_bounds(corridors.A, corridors.b, lo, hi)
+    d_g = _box_distance(g, region_lo, region_hi)
+    d_t = _box_distance(t, region_lo, region_hi)
+    hops = np.arange(n + 1)[:, None]
+    slack = 1e-9 + scenario.r_max * 1e-9
+    allowed = (d_g[None, :] <= hops * scenario.r_max + slack) & (d_t[None, :] <= (n - hops) * scenario.r_max + slack)
+    # The first and last hops must contain the fixed endpoints themselves.
+    allowed[0] &= corridors.contains(g[None], tol=_CONTAIN_TOL)[0]
+    allowed[n] &= corridors.contains(t[None], tol=_CONTAIN_TOL)[0]
+    return CorridorProblem(
+        gateway=g, target=t, n_relays=n, A=corridors.A, b=corridors.b, adjacent=corridors.adjacent,
+        allowed=allowed, lo=lo, hi=hi, region_lo=region_lo, region_hi=region_hi, r_max=float(scenario.r_max),
+    )
+
+
+def infer_assignment(problem: CorridorProblem, chain: np.ndarray) -> np.ndarray | None:
+    """For each hop, the allowed region that holds both its endpoints with the most slack;
+    None when some hop has no such region (the chain's topology must then be searched)."""
+    chain = np.asarray(chain, dtype=float)
+    # slack[k, r] = min_f (b[r, f] - A[r, f] . chain[k]), shape (N+2, R)
+    slack = np.min(problem.b[None] - np.einsum("rfd,kd->krf", problem.A, chain), axis=2)
+    hop_slack = np.minimum(slack[:-1], slack[1:])
+    hop_slack = np.where(problem.allowed, hop_slack, -np.inf)
+    best = np.argmax(hop_slack, axis=1)
+    if np.any(hop_slack[np.arange(problem.n_hops), best] < -_CONTAIN_TOL):
+        return None
+    return best
+
+
+# --------------------------------------------------------------------------------------
+# The backend-neutral conic mixed-integer program
+
+
+@dataclass(frozen=True, eq=False)
+class ConicMIP:
+    """minimise c.z  s.t.  row_lo <= M z <= row_hi,  lb <= z <= ub,  z[integer] integral,
+    and ||G_k z + h_k|| <= z[t_k] for every cone k.
+
+    ``layout`` says where the model's quantities live in z: ``x`` (N, 3) indices of the
+    relays, ``d`` the longest-hop index, ``y`` the (hop, region) pair of every binary.
+    """
+
+    c: np.ndarray
+    M: sp.csr_matrix
+    row_lo: np.ndarray
+    row_hi: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    integer: np.ndarray
+    cones: tuple[tuple[sp.csr_matrix, np.ndarray, int], ...]
+    x_index: np.ndarray
+    d_index: int
+    y_pairs: np.ndarray
+    y_index: np.ndarray
+    form: str
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_vars(self) -> int:
+        return int(self.c.size)
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.M.shape[0])
+
+    def decode(self, z: np.ndarray, n_hops: int) -> tuple[np.ndarray, np.ndarray]:
+        """(relays (N, 3), assignment (N+1,)) from a solution vector."""
+        z = np.asarray(z, dtype=float)
+        relays = z[self.x_index]
+        assignment = np.full(n_hops, -1, dtype=int)
+        values = z[self.y_index]
+        for h in range(n_hops):
+            mine = self.y_pairs[:, 0] == h
+            assignment[h] = self.y_pairs[mine, 1][np.argmax(values[mine])]
+        return relays, assignment
+
+
+class _Rows:
+    """Accumulates sparse linear rows lo <= sum_j a_j z_j <= hi."""
+
+    def __init__(self):
+        self.rows: list[int] = []
+        self.cols: list[int] = []
+        self.vals: list[float] = []
+        self.lo: list[float] = []
+        self.hi: list[float] = []
+
+    def add(self, cols, vals, lo: float, hi: float) -> None:
+        r = len(self.lo)
+        self.rows.extend([r] * len(cols))
+        self.cols.extend(int(c) for c in cols)
+        self.vals.extend(float(v) for v in vals)
+        self.lo.append(lo)
+        self.hi.append(hi)
+
+    def matrix(self, n: int) -> sp.csr_matrix:
+        return sp.csr_matrix((self.vals, (self.rows, self.cols)), shape=(len(self.lo), n))
+
+
+def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
+    """Write the corridor model as a ``ConicMIP`` in big-M or convex-hull form."""
+    if form not in FORMS:
+        raise InputError("form", form, f"must be one of {list(FORMS)}")
+    n, H = problem.n_relays, problem.n_hops
+    pairs = np.argwhere(problem.allowed)                      # (K, 2): (hop, region)
+    n_x = 3 * n
+    d_index = n_x
+    y_index = n_x + 1 + np.arange(len(pairs))
+    n_vars = n_x + 1 + len(pairs)
+    lb = np.concatenate([np.tile(problem.lo, n), [0.0], np.zeros(len(pairs))])
+    ub = np.concatenate([np.tile(problem.hi, n), [problem.r_max], np.ones(len(pairs))])
+    x_index = np.arange(n_x).reshape(n, 3)
+    y_of = {(int(h), int(r)): int(k) for k, (h, r) in zip(y_index, pairs)}
+    rows = _Rows()
+
+    for h in range(H):                                        # one region per hop
+        mine = [y_of[(h, int(r))] for r in np.flatnonzero(problem.allowed[h])]
+        rows.add(mine, np.ones(len(mine)), 1.0, 1.0)
+    for h in range(H - 1):                                    # consecutive regions overlap
+        for r in np.flatnonzero(problem.allowed[h]):
+            nxt = [y_of[(h + 1, int(s))] for s in np.flatnonzero(problem.allowed[h + 1] & problem.adjacent[r])]
+            rows.add([y_of[(h, int(r))]] + nxt, [1.0] + [-1.0] * len(nxt), -np.inf, 0.0)
+        for s in np.flatnonzero(problem.allowed[h + 1]):
+            prv = [y_of[(h, int(r))] for r in np.flatnonzero(problem.allowed[h] & problem.adjacent[s])]
+            rows.add([y_of[(h + 1, int(s))]] + prv, [1.0] + [-1.0] * len(prv), -np.inf, 0.0)
+
+    # Each relay i is the end of hop i-1 and the start of hop i.
+    ends = [(h, i) for h in range(H) for i in (h, h + 1) if 1 <= i <= n]
+    extra_lb, extra_ub = [], []
+    if form == "bigm":
+        big_m = _big_m(problem)                               # (R, F)
+        for h, i in ends:
+            for r in np.flatnonzero(problem.allowed[h]):
+                for f in np.flatnonzero(np.any(problem.A[r] != 0, axis=1)):
+                    m = big_m[r, f]
+                    rows.add(list(x_index[i - 1]) + [y_of[(h, int(r))]], list(problem.A[r, f]) + [m],
+                             -np.inf, problem.b[r, f] + m)
+    else:
+        # Convex hull: x_i = sum_r z_{h,r,i}, A_r z <= b_r y, lo y <= z <= hi y.
+        next_var = n_vars
+        for h, i in ends:
+            copies = []
+            for r in np.flatnonzero(problem.allowed[h]):
+                z = np.arange(next_var, next_var + 3)
+                next_var += 3
+                copies.append(z)
+                y = y_of[(h, int(r))]
+                extra_lb.extend(np.minimum(problem.lo, 0.0))
+                extra_ub.extend(np.maximum(problem.hi, 0.0))
+                for f in np.flatnonzero(np.any(problem.A[r] != 0, axis=1)):
+                    rows.add(list(z) + [y], list(problem.A[r, f]) + [-problem.b[r, f]], -np.inf, 0.0)
+                for d in range(3):
+                    rows.add([z[d], y], [1.0, -problem.hi[d]], -np.inf, 0.0)
+                    rows.add([z[d], y], [1.0, -problem.lo[d]], 0.0, np.inf)
+            for d in range(3):
+                rows.add([x_index[i - 1, d]] + [z[d] for z in copies], [1.0] + [-1.0] * len(copies), 0.0, 0.0)
+        n_vars = next_var
+    lb = np.concatenate([lb, extra_lb])
+    ub = np.concatenate([ub, extra_ub])
+
+    cones = []
+    for h in range(H):                                        # ||x_{h+1} - x_h|| <= D
+        G = sp.lil_matrix((3, n_vars))
+        offset = np.zeros(3)
+        for node, sign in ((h + 1, 1.0), (h, -1.0)):
+            if node == 0:
+                offset += sign * problem.gateway
+            elif node == n + 1:
+                offset += sign * problem.target
+            else:
+                for d in range(3):
+                    G[d, x_index[node - 1, d]] = sign
+        cones.append((G.tocsr(), offset, d_index))
+
+    c = np.zeros(n_vars)
+    c[d_index] = 1.0
+    integer = np.zeros(n_vars, dtype=bool)
+    integer[y_index] = True
+    return ConicMIP(
+        c=c, M=rows.matrix(n_vars), row_lo=np.array(rows.lo), row_hi=np.array(rows.hi), lb=lb, ub=ub,
+        integer=integer, cones=tuple(cones), x_index=x_index, d_index=d_index, y_pairs=pairs,
+        y_index=y_index, form=form,
+        info={"binaries": len(pairs), "variables": n_vars, "rows": len(rows.lo), "cones": H},
+    )
+
+
+def _big_m(problem: CorridorProblem) -> np.ndarray:
+    """Tightest big-M per region row over the relay bounds box: max_x a.x - b >= 0."""
+    A, b = problem.A, problem.b
+    top = np.sum(np.maximum(A * problem.hi, A * problem.lo), axis=2)     # (R, F)
+    return np.maximum(top - b, 0.0)
+
+
+def _box_distance(point: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    gap = np.maximum(np.maximum(lo - point, point - hi), 0.0)
+    return np.linalg.norm(gap, axis=1)
+
+
+def _polytope_bounds(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """Bounding boxes of polytope regions by six LPs each (inside the relay bounds)."""
+    R = A.shape[0]
+    region_lo = np.tile(lo, (R, 1)).astype(float)
+    region_hi = np.tile(hi, (R, 1)).astype(float)
+    bounds = list(zip(lo, hi))
+    for r in range(R):
+        for d in range(3):
+            for sign, out in ((1.0, region_lo), (-1.0, region_hi)):
+                cost = np.zeros(3)
+                cost[d] = sign
+                sol = linprog(cost, A_ub=A[r], b_ub=b[r], bounds=bounds, method="highs")
+                if sol.status == 0:
+                    out[r, d] = sol.x[d]
+    return region_lo, region_hi

@@ -1,0 +1,424 @@
+"""Backends for the mixed-integer corridor model.
+
+Every backend takes the same model and returns a ``CorridorSolution``; each maps its own
+status codes onto ``Status`` in one table. A backend that fails, times out or cannot be
+imported gives a status and a message, never an exception.
+
+- ``scip`` (pyscipopt): the ``ConicMIP`` with its cones as convex quadratic constraints;
+  spatial branch-and-bound, exact to SCIP's tolerances. The default certifying backend.
+- ``highs`` (highspy): a MILP. Each cone becomes polyhedral outer cuts, refined by an
+  outer-approximation loop (cuts along the hop directions of each incumbent) until the
+  true longest hop of the incumbent is within ``oa_rtol`` of the MILP's bound; the MILP
+  optimum is a valid lower bound, the incumbent's longest hop an upper bound.
+- ``drake-bnb``: Drake ``MathematicalProgram`` solved by ``MixedIntegerBranchAndBound``
+  with Clarabel for the relaxations. Exact but slow; it has no time limit of its own, so
+  it runs in a child process that is stopped at the limit.
+- ``gcs``: Drake ``GraphOfConvexSets`` over the layered graph (vertex = hop h in region r);
+  the convex relaxation gives a lower bound, sampled paths are solved as convex
+  restrictions and the best one is kept. Not a certificate unless the gap closes.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ._corridor_model import ConicMIP, CorridorProblem, to_conic_mip
+from ._errors import InputError
+from ._result import Status
+
+__all__ = ["BACKENDS", "EXACT_BACKENDS", "CorridorSolution", "solve_corridor_problem"]
+
+BACKENDS = ("scip", "highs", "drake-bnb", "gcs")
+EXACT_BACKENDS = ("scip", "highs", "drake-bnb")
+
+
+@dataclass(frozen=True, eq=False)
+class CorridorSolution:
+    """A backend's answer. ``relays`` (N, 3) and ``assignment`` (N+1,) are None when it
+    found no solution. ``objective`` is the longest hop (m) of the returned solution,
+    recomputed from its points; ``bound`` a proven lower bound on the model's optimum."""
+
+    backend: str
+    form: str
+    status: Status
+    relays: np.ndarray | None
+    assignment: np.ndarray | None
+    objective: float | None
+    bound: float | None
+    nodes: int | None
+    time_s: float
+    message: str = ""
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def gap(self) -> float | None:
+        if self.objective is None or self.bound is None or self.objective <= 0:
+            return None
+        return max(0.0, (self.objective - self.bound) / self.objective)
+
+    def to_dict(self) -> dict:
+        return {
+            "backend": self.backend, "form": self.form, "status": self.status.value,
+            "objective_m": self.objective, "bound_m": self.bound, "gap": self.gap, "nodes": self.nodes,
+            "time_s": self.time_s, "message": self.message,
+            "assignment": None if self.assignment is None else self.assignment.tolist(), **self.stats,
+        }
+
+
+def solve_corridor_problem(
+    problem: CorridorProblem, backend: str = "scip", *, form: str = "bigm", time_limit: float = 60.0,
+    options: dict | None = None,
+) -> CorridorSolution:
+    """Solve the corridor model with the named backend (see the module docstring)."""
+    if backend not in BACKENDS:
+        raise InputError("backend", backend, f"must be one of {list(BACKENDS)}")
+    if not time_limit > 0:
+        raise InputError("time_limit", time_limit, "must be positive")
+    options = dict(options or {})
+    start = time.perf_counter()
+    empty = problem.empty_hops()
+    if empty:
+        return _no_solution(backend, form, Status.INFEASIBLE, start,
+                            f"no free region is reachable for hop(s) {empty} with hops of at most r_max")
+    try:
+        if backend == "gcs":
+            return _solve_gcs(problem, time_limit, options, start)
+        mip = to_conic_mip(problem, form)
+        solver = {"scip": _solve_scip, "highs": _solve_highs, "drake-bnb": _solve_drake_bnb}[backend]
+        return solver(problem, mip, time_limit, options, start)
+    except ImportError as exc:
+        return _no_solution(backend, form, Status.FAILED, start, f"backend unavailable: {exc}")
+    except Exception as exc:  # a backend's own failure becomes a status, as promised
+        return _no_solution(backend, form, Status.FAILED, start, f"{type(exc).__name__}: {exc}")
+
+
+def _no_solution(backend, form, status, start, message, **stats) -> CorridorSolution:
+    return CorridorSolution(backend, form, status, None, None, None, stats.pop("bound", None),
+                            stats.pop("nodes", None), time.perf_counter() - start, message, stats)
+
+
+def _longest_hop(problem: CorridorProblem, relays: np.ndarray) -> float:
+    chain = np.vstack([problem.gateway, relays, problem.target])
+    return float(np.max(np.linalg.norm(np.diff(chain, axis=0), axis=1)))
+
+
+def _finish(problem, mip, backend, status, z, bound, nodes, start, message="", **stats) -> CorridorSolution:
+    relays, assignment = mip.decode(z, problem.n_hops)
+    return CorridorSolution(backend, mip.form, status, relays, assignment, _longest_hop(problem, relays),
+                            bound, nodes, time.perf_counter() - start, message, {**mip.info, **stats})
+
+
+# --------------------------------------------------------------------------------------
+# SCIP
+
+_SCIP_STATUS = {
+    "optimal": Status.OPTIMAL, "gaplimit": Status.OPTIMAL, "infeasible": Status.INFEASIBLE,
+    "timelimit": Status.TIMEOUT, "nodelimit": Status.TIMEOUT, "memlimit": Status.FAILED,
+    "userinterrupt": Status.FAILED, "unbounded": Status.FAILED, "inforunbd": Status.FAILED,
+}
+
+
+def _solve_scip(problem, mip: ConicMIP, time_limit, options, start) -> CorridorSolution:
+    from pyscipopt import Model, quicksum
+
+    model = Model("corridor")
+    model.hideOutput()
+    model.setParam("limits/time", max(time_limit - (time.perf_counter() - start), 0.01))
+    model.setParam("randomization/randomseedshift", int(options.get("seed", 0)))
+    for key, value in options.get("params", {}).items():
+        model.setParam(key, value)
+    z = [
+        model.addVar(lb=None if np.isinf(lo) else lo, ub=None if np.isinf(hi) else hi,
+                     vtype="B" if is_int else "C", name=f"z{j}")
+        for j, (lo, hi, is_int) in enumerate(zip(mip.lb, mip.ub, mip.integer))
+    ]
+    M = mip.M
+    for r in range(M.shape[0]):
+        cols, vals = M.indices[M.indptr[r]:M.indptr[r + 1]], M.data[M.indptr[r]:M.indptr[r + 1]]
+        expr = quicksum(v * z[j] for j, v in zip(cols, vals))
+        lo, hi = mip.row_lo[r], mip.row_hi[r]
+        if lo == hi:
+            model.addCons(expr == lo)
+        else:
+            if np.isfinite(lo):
+                model.addCons(expr >= lo)
+            if np.isfinite(hi):
+                model.addCons(expr <= hi)
+    for G, h, t in mip.cones:
+        terms = []
+        for k in range(G.shape[0]):
+            cols, vals = G.indices[G.indptr[k]:G.indptr[k + 1]], G.data[G.indptr[k]:G.indptr[k + 1]]
+            terms.append(quicksum(v * z[j] for j, v in zip(cols, vals)) + h[k])
+        model.addCons(quicksum(e * e for e in terms) <= z[t] * z[t])
+    model.setObjective(quicksum(float(cj) * z[j] for j, cj in enumerate(mip.c) if cj), "minimize")
+    if "warm_z" in options:
+        sol = model.createPartialSol()
+        for j, value in enumerate(options["warm_z"]):
+            model.setSolVal(sol, z[j], float(value))
+        model.addSol(sol)
+    model.optimize()
+    code = model.getStatus()
+    status = _SCIP_STATUS.get(code, Status.FAILED)
+    bound = float(model.getDualbound()) if code not in ("infeasible",) else None
+    nodes = int(model.getNNodes())
+    if model.getNSols() == 0:
+        return _no_solution("scip", mip.form, status, start, f"SCIP status {code!r}, no solution",
+                            bound=bound, nodes=nodes)
+    best = model.getBestSol()
+    values = np.array([model.getSolVal(best, v) for v in z])
+    return _finish(problem, mip, "scip", status, values, bound, nodes, start, f"SCIP status {code!r}",
+                   scip_status=code, solving_time_s=float(model.getSolvingTime()))
+
+
+# --------------------------------------------------------------------------------------
+# HiGHS, polyhedral outer approximation of the cones
+
+_HIGHS_STATUS = {"kOptimal": Status.OPTIMAL, "kInfeasible": Status.INFEASIBLE, "kTimeLimit": Status.TIMEOUT,
+                 "kIterationLimit": Status.TIMEOUT, "kSolutionLimit": Status.TIMEOUT}
+
+
+def _initial_directions() -> np.ndarray:
+    """Unit vectors: 16 azimuths at elevations 0, +-30 deg, 8 at +-60 deg, and the poles."""
+    dirs = []
+    for elev, count in ((0.0, 16), (30.0, 16), (-30.0, 16), (60.0, 8), (-60.0, 8)):
+        az = np.linspace(0.0, 2 * np.pi, count, endpoint=False)
+        e = np.radians(elev)
+        dirs.append(np.stack([np.cos(e) * np.cos(az), np.cos(e) * np.sin(az), np.full(count, np.sin(e))], axis=1))
+    dirs.append(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]))
+    return np.vstack(dirs)
+
+
+def _solve_highs(problem, mip: ConicMIP, time_limit, options, start) -> CorridorSolution:
+    import highspy
+
+    rtol = float(options.get("oa_rtol", 1e-3))
+    max_rounds = int(options.get("oa_rounds", 20))
+    h = highspy.Highs()
+    h.silent()
+    h.setOptionValue("output_flag", bool(options.get("verbose", False)))
+    h.setOptionValue("threads", 1)
+    h.setOptionValue("mip_rel_gap", float(options.get("mip_rel_gap", 1e-6)))
+    h.setOptionValue("random_seed", int(options.get("seed", 0)))
+    inf = highspy.kHighsInf
+    n = mip.n_vars
+    h.addVars(n, np.where(np.isinf(mip.lb), -inf, mip.lb), np.where(np.isinf(mip.ub), inf, mip.ub))
+    h.changeColsCost(n, np.arange(n, dtype=np.int32), mip.c)
+    ints = np.flatnonzero(mip.integer).astype(np.int32)
+    h.changeColsIntegrality(len(ints), ints, np.full(len(ints), highspy.HighsVarType.kInteger))
+    M = mip.M
+    h.addRows(M.shape[0], np.where(np.isinf(mip.row_lo), -inf, mip.row_lo),
+              np.where(np.isinf(mip.row_hi), inf, mip.row_hi), M.nnz,
+              M.indptr.astype(np.int32), M.indices.astype(np.int32), M.data)
+
+    def add_cuts(directions_per_cone):
+        # u . (G z + h) - z[t] <= 0 for each direction u of each cone.
+        for (G, off, t), dirs in zip(mip.cones, directions_per_cone):
+            for u in dirs:
+                row = (u @ G.toarray()).ravel()
+                cols = np.flatnonzero(row)
+                idx = np.concatenate([cols, [t]]).astype(np.int32)
+                val = np.concatenate([row[cols], [-1.0]])
+                h.addRow(-inf, float(-u @ off), len(idx), idx, val)
+
+    add_cuts([_initial_directions()] * len(mip.cones))
+    rounds, nodes, bound, z, code = 0, 0, None, None, "kNotset"
+    while True:
+        left = time_limit - (time.perf_counter() - start)
+        if left <= 0:
+            code = "kTimeLimit"
+            break
+        h.setOptionValue("time_limit", float(left))
+        h.run()
+        rounds += 1
+        code = h.modelStatusToString(h.getModelStatus()).replace(" ", "")
+        code = {"Optimal": "kOptimal", "Infeasible": "kInfeasible", "Timelimitreached": "kTimeLimit"}.get(code, code)
+        info = h.getInfo()
+        nodes += int(info.mip_node_count)
+        if code != "kOptimal":
+            if code == "kTimeLimit" and info.primal_solution_status > 0:
+                z = np.array(h.getSolution().col_value)
+                bound = float(info.mip_dual_bound)
+            break
+        z = np.array(h.getSolution().col_value)
+        bound = float(info.mip_dual_bound)                # bound of the outer MILP: a lower bound on D*
+        relays, _ = mip.decode(z, problem.n_hops)
+        chain = np.vstack([problem.gateway, relays, problem.target])
+        hops = np.diff(chain, axis=0)
+        lengths = np.linalg.norm(hops, axis=1)
+        if lengths.max() <= bound * (1 + rtol) + 1e-9 or rounds >= max_rounds:
+            break
+        # Cut off the incumbent: one cut per hop along its own direction.
+        dirs = hops / np.maximum(lengths, 1e-12)[:, None]
+        add_cuts([d[None] for d in dirs])
+    status = _HIGHS_STATUS.get(code, Status.FAILED)
+    if z is None:
+        return _no_solution("highs", mip.form, status, start, f"HiGHS status {code}, no solution",
+                            bound=bound, nodes=nodes, oa_rounds=rounds)
+    sol = _finish(problem, mip, "highs", status, z, bound, nodes, start, f"HiGHS status {code}",
+                  highs_status=code, oa_rounds=rounds)
+    if status is Status.OPTIMAL and sol.gap is not None and sol.gap > rtol:
+        # Out of refinement rounds: optimal for the polyhedral model only.
+        sol = replace(sol, status=Status.FEASIBLE,
+                      message=sol.message + f"; outer approximation gap {sol.gap:.2e} after {rounds} rounds")
+    return sol
+
+
+# --------------------------------------------------------------------------------------
+# Drake MathematicalProgram + MixedIntegerBranchAndBound (in a child process)
+
+
+def _drake_bnb_child(mip: ConicMIP, conn) -> None:
+    from pydrake.solvers import ClarabelSolver, MathematicalProgram, MixedIntegerBranchAndBound, SolutionResult
+
+    prog = MathematicalProgram()
+    cont = prog.NewContinuousVariables(int((~mip.integer).sum()), "z")
+    bins = prog.NewBinaryVariables(int(mip.integer.sum()), "y")
+    z = np.empty(mip.n_vars, dtype=object)
+    z[~mip.integer] = cont
+    z[mip.integer] = bins
+    lb = np.where(mip.integer, 0.0, mip.lb)
+    ub = np.where(mip.integer, 1.0, mip.ub)
+    prog.AddBoundingBoxConstraint(lb[~mip.integer], ub[~mip.integer], cont)
+    prog.AddLinearConstraint(mip.M.toarray(), mip.row_lo, mip.row_hi, z)
+    for G, h, t in mip.cones:
+        cols = np.unique(np.concatenate([G.indices, [t]]))
+        A = np.zeros((1 + G.shape[0], len(cols)))
+        A[0, np.searchsorted(cols, t)] = 1.0
+        A[1:] = G[:, cols].toarray()
+        prog.AddLorentzConeConstraint(A, np.concatenate([[0.0], h]), z[cols])
+    nz = np.flatnonzero(mip.c)
+    prog.AddLinearCost(mip.c[nz], 0.0, z[nz])
+    bnb = MixedIntegerBranchAndBound(prog, ClarabelSolver().solver_id())
+    code = bnb.Solve()
+    if code == SolutionResult.kSolutionFound:
+        values = np.array([bnb.GetSolution(v) for v in z])
+        conn.send(("ok", values, float(bnb.GetOptimalCost())))
+    else:
+        conn.send((str(code), None, None))
+
+
+def _solve_drake_bnb(problem, mip: ConicMIP, time_limit, options, start) -> CorridorSolution:
+    ctx = mp.get_context("fork")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_drake_bnb_child, args=(mip, child), daemon=True)
+    proc.start()
+    left = time_limit - (time.perf_counter() - start)
+    ready = parent.poll(max(left, 0.0))
+    if not ready:
+        proc.kill()
+        proc.join()
+        return _no_solution("drake-bnb", mip.form, Status.TIMEOUT, start,
+                            f"MixedIntegerBranchAndBound did not finish within {time_limit:g} s")
+    code, values, cost = parent.recv()
+    proc.join()
+    if code != "ok":
+        status = Status.INFEASIBLE if "Infeasible" in code else Status.FAILED
+        return _no_solution("drake-bnb", mip.form, status, start, f"MixedIntegerBranchAndBound: {code}")
+    # Branch and bound to completion proves optimality: the bound is the optimum itself.
+    return _finish(problem, mip, "drake-bnb", Status.OPTIMAL, values, cost, None, start,
+                   "MixedIntegerBranchAndBound solved to optimality")
+
+
+# --------------------------------------------------------------------------------------
+# Drake GraphOfConvexSets over the layered graph
+
+
+def _solve_gcs(problem: CorridorProblem, time_limit, options, start) -> CorridorSolution:
+    from pydrake.geometry.optimization import GraphOfConvexSets, GraphOfConvexSetsOptions, HPolyhedron, Point
+    from pydrake.solvers import Binding, ClarabelSolver, Constraint, LorentzConeConstraint, SolverOptions
+
+    n, H = problem.n_relays, problem.n_hops
+    gcs = GraphOfConvexSets()
+    source = gcs.AddVertex(Point(np.zeros(1)), "source")
+    target = gcs.AddVertex(Point(np.zeros(1)), "target")
+    # Vertex (h, r): (p, q, D) in R^7 with p, q in region r and 0 <= D <= r_max; p = g on
+    # the first layer and q = t on the last; ||q - p|| <= D.
+    cone = np.zeros((4, 7))
+    cone[0, 6] = 1.0
+    cone[1:, 3:6] = np.eye(3)
+    cone[1:, 0:3] = -np.eye(3)
+    layers: list[dict[int, object]] = []
+    for h in range(H):
+        layer = {}
+        for r in np.flatnonzero(problem.allowed[h]):
+            rows = np.any(problem.A[r] != 0, axis=1)
+            Ar, br = problem.A[r][rows], problem.b[r][rows]
+            A = np.zeros((2 * len(br) + 2, 7))
+            A[:len(br), 0:3] = Ar
+            A[len(br):2 * len(br), 3:6] = Ar
+            A[-2, 6], A[-1, 6] = 1.0, -1.0
+            b = np.concatenate([br, br, [problem.r_max, 0.0]])
+            for fixed, cols in ((h == 0, slice(0, 3)), (h == n, slice(3, 6))):
+                if fixed:
+                    point = problem.gateway if cols.start == 0 else problem.target
+                    E = np.zeros((6, 7))
+                    E[:3, cols], E[3:, cols] = np.eye(3), -np.eye(3)
+                    A = np.vstack([A, E])
+                    b = np.concatenate([b, point, -point])
+            v = gcs.AddVertex(HPolyhedron(A, b), f"h{h}_r{r}")
+            v.AddConstraint(Binding[Constraint](LorentzConeConstraint(cone, np.zeros(4)), v.x()))
+            layer[int(r)] = v
+        layers.append(layer)
+    for r, v in layers[0].items():
+        e = gcs.AddEdge(source, v, f"s_r{r}")
+        e.AddCost(e.xv()[6])
+    for h in range(H - 1):
+        for r, u in layers[h].items():
+            for s, v in layers[h + 1].items():
+                if problem.adjacent[r, s]:
+                    e = gcs.AddEdge(u, v, f"h{h}_r{r}_r{s}")
+                    for d in range(3):
+                        e.AddConstraint(e.xu()[3 + d] == e.xv()[d])
+                    e.AddConstraint(e.xu()[6] == e.xv()[6])
+    for r, u in layers[H - 1].items():
+        gcs.AddEdge(u, target, f"r{r}_t")
+
+    opts = GraphOfConvexSetsOptions()
+    opts.convex_relaxation = True
+    opts.preprocessing = bool(options.get("preprocessing", False))
+    opts.max_rounded_paths = 0
+    opts.solver = ClarabelSolver()
+    solver_options = SolverOptions()
+    solver_options.SetOption(ClarabelSolver().solver_id(), "time_limit", float(max(time_limit - (time.perf_counter() - start), 0.1)))
+    opts.solver_options = solver_options
+    relaxation = gcs.SolveShortestPath(source, target, opts)
+    relax_s = time.perf_counter() - start
+    if not relaxation.is_success():
+        code = str(relaxation.get_solution_result())
+        status = Status.INFEASIBLE if "Infeasible" in code else Status.FAILED
+        return _no_solution("gcs", "relaxation", status, start, f"GCS relaxation: {code}")
+    bound = float(relaxation.get_optimal_cost())
+    opts.max_rounded_paths = int(options.get("rounded_paths", 10))
+    opts.rounding_seed = int(options.get("seed", 0))
+    paths = gcs.SamplePaths(source, target, relaxation, opts)
+    best = None
+    for path in paths:
+        if time.perf_counter() - start > time_limit:
+            break
+        res = gcs.SolveConvexRestriction(path, opts)
+        if res.is_success() and (best is None or res.get_optimal_cost() < best[0]):
+            best = (res.get_optimal_cost(), path, res)
+    if best is None:
+        status = Status.TIMEOUT if time.perf_counter() - start > time_limit else Status.FAILED
+        return _no_solution("gcs", "relaxation", status, start,
+                            f"none of {len(paths)} rounded paths had a feasible convex restriction", bound=bound)
+    _, path, res = best
+    relays = np.zeros((n, 3))
+    assignment = np.zeros(H, dtype=int)
+    for h, edge in enumerate(path[1:]):                 # edge into layer-(h+1) vertex or target
+        u = edge.u()
+        xu = res.GetSolution(u.x())
+        assignment[h] = int(u.name().split("_r")[1])
+        if h < n:
+            relays[h] = xu[3:6]
+    objective = _longest_hop(problem, relays)
+    gap = (objective - bound) / objective if objective > 0 else 0.0
+    status = Status.OPTIMAL if gap <= 1e-6 else Status.FEASIBLE
+    return CorridorSolution("gcs", "relaxation", status, relays, assignment, objective, bound, None,
+                            time.perf_counter() - start, f"best of {len(paths)} rounded paths",
+                            {"vertices": gcs.num_vertices(), "edges": gcs.num_edges(), "relaxation_s": relax_s,
+                             "rounded_paths": len(paths)})

@@ -1,0 +1,295 @@
+"""The corridor model, its backends, the refinement NLP and solve(), against known optima."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import sys
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+import arm2air_opt as ao
+from arm2air_opt._cli import main as cli
+
+from conftest import detour_chain, wall_scenario
+
+logging.getLogger("drake").setLevel(logging.WARNING)
+
+MARGIN = 0.25
+
+
+def empty_scenario(relays: int = 7) -> ao.Scenario:
+    return wall_scenario(relays=relays, buildings=())
+
+
+def _problem(scn):
+    corridors = ao.free_space_corridors(scn, margin_m=MARGIN)
+    return corridors, ao.build_corridor_problem(scn, corridors)
+
+
+def _wall_detour_optimum(scn) -> float:
+    """Min over corner points P1 (west/north street overlap) and P2 (north/east overlap) of
+    the longest hop when the 8 hops are split k1 + k2 + k3 over g-P1, P1-P2, P2-t; solved
+    independently of the corridor model with scipy for every split."""
+    g, t = scn.gateway, scn.target
+    x_w, x_e, y_n = 40.0 - MARGIN, 50.0 + MARGIN, 60.0 + MARGIN
+    z_lo, z_hi = scn.workspace.z_min, scn.workspace.z_max
+    best = np.inf
+    for k1, k2 in itertools.product(range(1, 7), repeat=2):
+        k3 = scn.n_hops - k1 - k2
+        if k3 < 1:
+            continue
+
+        # minimise D  s.t.  |P1 - g| <= k1 D, |P2 - P1| <= k2 D, |t - P2| <= k3 D  (smooth form)
+        cons = [{"type": "ineq", "fun": lambda v, a=a, k=k: (k * v[6]) ** 2 - np.sum((a(v)) ** 2)}
+                for a, k in ((lambda v: v[:3] - g, k1), (lambda v: v[3:6] - v[:3], k2), (lambda v: t - v[3:6], k3))]
+        x0 = np.array([x_w, y_n, 4.0, x_e, y_n, 4.0, 20.0])
+        bounds = [(0, x_w), (y_n, 90), (z_lo, z_hi), (x_e, 90), (y_n, 90), (z_lo, z_hi), (0, 100)]
+        res = minimize(lambda v: v[6], x0, method="SLSQP", bounds=bounds, constraints=cons,
+                       options={"ftol": 1e-12, "maxiter": 500})
+        if res.success:
+            best = min(best, res.fun)
+    return best
+
+
+# ------------------------------------------------------------------ corridor model
+
+
+@pytest.mark.parametrize("backend", ao.BACKENDS)
+def test_every_backend_recovers_the_even_straight_chain_of_an_empty_city(backend):
+    scn = empty_scenario()
+    _, prob = _problem(scn)
+    sol = ao.solve_corridor_problem(prob, backend, time_limit=60)
+    d_opt = np.linalg.norm(scn.target - scn.gateway) / scn.n_hops
+    assert sol.status in (ao.Status.OPTIMAL, ao.Status.FEASIBLE), sol.message
+    assert sol.objective == pytest.approx(d_opt, rel=2e-3)
+    if sol.bound is not None:
+        assert sol.bound <= sol.objective * (1 + 1e-6) + 1e-9
+        assert sol.bound <= d_opt * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("backend", ["scip", "highs", "drake-bnb"])
+def test_exact_backends_recover_the_hand_computed_wall_detour(backend):
+    scn = wall_scenario()
+    _, prob = _problem(scn)
+    d_opt = _wall_detour_optimum(scn)
+    sol = ao.solve_corridor_problem(prob, backend, time_limit=60)
+    assert sol.status is ao.Status.OPTIMAL, sol.message
+    assert sol.objective == pytest.approx(d_opt, rel=1e-3)
+    assert sol.bound == pytest.approx(d_opt, rel=1e-3)
+    # The assigned regions hold both ends of every hop, so every hop keeps line of sight.
+    chain = np.vstack([scn.gateway, sol.relays, scn.target])
+    m = ao.evaluate(scn, chain)
+    assert m.hop_los.all() and m.hop_in_range.all()
+
+
+def test_graph_backend_bounds_the_wall_detour_from_below():
+    scn = wall_scenario()
+    _, prob = _problem(scn)
+    d_opt = _wall_detour_optimum(scn)
+    sol = ao.solve_corridor_problem(prob, "gcs", time_limit=60)
+    assert sol.status in (ao.Status.OPTIMAL, ao.Status.FEASIBLE)
+    assert sol.bound <= d_opt * (1 + 1e-6)
+    assert sol.objective >= d_opt * (1 - 1e-6)
+
+
+def test_big_m_and_convex_hull_forms_agree():
+    scn = wall_scenario()
+    _, prob = _problem(scn)
+    big_m = ao.solve_corridor_problem(prob, "scip", form="bigm", time_limit=60)
+    hull = ao.solve_corridor_problem(prob, "scip", form="hull", time_limit=60)
+    assert big_m.objective == pytest.approx(hull.objective, rel=1e-6)
+    assert ao.to_conic_mip(prob, "hull").n_vars > ao.to_conic_mip(prob, "bigm").n_vars
+
+
+def test_restrictions_keep_the_warm_chains_regions_and_fixing_reproduces_the_optimum():
+    scn = wall_scenario()
+    corridors, prob = _problem(scn)
+    best = ao.solve_corridor_problem(prob, "scip", time_limit=60)
+    chain = np.vstack([scn.gateway, best.relays, scn.target])
+    near = prob.restrict_near(corridors, chain, window=0)
+    assert near.allowed[np.arange(prob.n_hops), best.assignment].all()
+    assert near.n_assignments <= prob.n_assignments
+    fixed = prob.fix_assignment(best.assignment)
+    assert fixed.n_assignments == prob.n_hops
+    again = ao.solve_corridor_problem(fixed, "scip", time_limit=60)
+    assert again.objective == pytest.approx(best.objective, rel=1e-6)
+
+
+def test_inferred_assignment_holds_both_ends_of_every_hop():
+    scn = wall_scenario()
+    corridors, prob = _problem(scn)
+    chain = detour_chain(scn)
+    assignment = ao.infer_assignment(prob, chain)
+    inside = corridors.contains(chain)
+    assert inside[np.arange(prob.n_hops), assignment].all() and inside[np.arange(1, prob.n_hops + 1), assignment].all()
+    assert ao.infer_assignment(prob, ao.straight_chain(scn)) is None      # the straight line crosses the wall
+
+
+def test_unreachable_hops_come_back_infeasible_with_a_reason():
+    scn = wall_scenario()
+    _, prob = _problem(scn)
+    blocked = prob.with_allowed(np.zeros_like(prob.allowed), "none")
+    sol = ao.solve_corridor_problem(blocked, "scip", time_limit=10)
+    assert sol.status is ao.Status.INFEASIBLE
+    assert "hop" in sol.message
+
+
+def test_a_missing_backend_becomes_a_status(monkeypatch):
+    monkeypatch.setitem(sys.modules, "pyscipopt", None)
+    _, prob = _problem(wall_scenario())
+    sol = ao.solve_corridor_problem(prob, "scip", time_limit=10)
+    assert sol.status is ao.Status.FAILED
+    assert "unavailable" in sol.message
+
+
+def test_bad_backend_and_form_names_are_rejected():
+    _, prob = _problem(wall_scenario())
+    with pytest.raises(ao.InputError, match="backend"):
+        ao.solve_corridor_problem(prob, "gurobi")
+    with pytest.raises(ao.InputError, match="form"):
+        ao.to_conic_mip(prob, "tight")
+
+
+# ------------------------------------------------------------------ NLP
+
+
+def _nlp_point(scn, rng):
+    nlp = ao.refinement_nlp(scn.relays, 6)
+    corridors, prob = _problem(scn)
+    sol = ao.solve_corridor_problem(prob, "scip", time_limit=60)
+    A, b = prob.region_halfspaces(sol.assignment)
+    p = nlp.parameters(scn, sol.relays, A, b, ao.NLPWeights(delay=0.05, move=1e-3))
+    w = nlp.initial_point(p, sol.relays + rng.normal(0, 0.3, sol.relays.shape))
+    return nlp, p, w, sol, A, b
+
+
+def test_nlp_gradients_equal_finite_differences():
+    import casadi as ca
+
+    scn = wall_scenario()
+    nlp, p, w, *_ = _nlp_point(scn, np.random.default_rng(0))
+    wv = ca.MX.sym("w", nlp.n_w)
+    grad = ca.Function("grad", [wv], [ca.gradient(nlp.f_fun(wv, p), wv)])
+    jac = ca.Function("jac_g", [wv], [ca.jacobian(nlp.g_fun(wv, p), wv)])
+    G = np.asarray(grad(w)).ravel()
+    J = np.asarray(jac(w))
+    h = 1e-6
+    for k in range(nlp.n_w):
+        e = np.zeros(nlp.n_w)
+        e[k] = h
+        fd_f = (float(nlp.f_fun(w + e, p)) - float(nlp.f_fun(w - e, p))) / (2 * h)
+        fd_g = (np.asarray(nlp.g_fun(w + e, p)).ravel() - np.asarray(nlp.g_fun(w - e, p)).ravel()) / (2 * h)
+        assert fd_f == pytest.approx(G[k], rel=1e-5, abs=1e-7)
+        np.testing.assert_allclose(fd_g, J[:, k], rtol=1e-5, atol=1e-6)
+
+
+def test_nlp_capacity_is_the_channel_models_shannon_capacity():
+    scn = wall_scenario()
+    nlp, p, w, *_ = _nlp_point(scn, np.random.default_rng(1))
+    chain = np.vstack([scn.gateway, w[:-1].reshape(-1, 3), scn.target])
+    d = np.linalg.norm(np.diff(chain, axis=0), axis=1)
+    # The NLP smooths d = sqrt(q + 1e-6 m^2) so that it is differentiable at q = 0; at
+    # metre-scale hops that shifts the capacity by about 1e-8 relative.
+    np.testing.assert_allclose(np.asarray(nlp.cap_fun(w, p)).ravel() * 1e6, scn.channel.capacity_bps(d), rtol=1e-7)
+
+
+def test_warm_restart_from_the_optimum_converges_in_few_iterations():
+    scn = wall_scenario()
+    nlp, _, _, sol, A, b = _nlp_point(scn, np.random.default_rng(2))
+    cold = nlp.solve(scn, sol.relays + 0.5, sol.relays, A, b)
+    assert cold.status is ao.Status.OPTIMAL
+    primal = nlp.solve(scn, cold.relays, sol.relays, A, b)
+    dual = nlp.solve(scn, cold.relays, sol.relays, A, b, duals=(cold.lam_x, cold.lam_g))
+    assert dual.status is ao.Status.OPTIMAL and primal.status is ao.Status.OPTIMAL
+    assert dual.iterations <= 10 and dual.iterations < cold.iterations
+    # A primal-only restart of an interior-point method gains little; it must still land on
+    # the same optimum.
+    for again in (dual, primal):
+        assert again.objective == pytest.approx(cold.objective, rel=1e-7)
+        np.testing.assert_allclose(again.relays, cold.relays, atol=1e-3)
+
+
+def test_nlp_weights_are_validated():
+    with pytest.raises(ao.InputError, match="weights.delay"):
+        ao.NLPWeights(delay=-1.0)
+
+
+# ------------------------------------------------------------------ solve()
+
+
+@pytest.mark.parametrize("method", ao.METHODS)
+def test_solve_on_an_empty_city_gives_the_even_straight_chain(method):
+    scn = empty_scenario()
+    res = ao.solve(scn, method=method, warm_start=ao.StraightLineStart(), time_limit=60)
+    assert res.status in (ao.Status.OPTIMAL, ao.Status.FEASIBLE), res.message
+    d_opt = np.linalg.norm(scn.target - scn.gateway) / scn.n_hops
+    assert res.metrics.d_max_m == pytest.approx(d_opt, rel=2e-3)
+
+
+@pytest.mark.parametrize("method", ["arm2air", "micp"])
+def test_solve_on_the_wall_reaches_the_certified_detour(method):
+    scn = wall_scenario()
+    res = ao.solve(scn, method=method, time_limit=60)
+    assert res.feasible, res.message
+    d_opt = _wall_detour_optimum(scn)
+    # Within 1 % of the certified optimum's bottleneck capacity.
+    assert res.metrics.c_bot_bps >= 0.99 * float(scn.channel.capacity_bps(d_opt))
+    if method == "micp":
+        assert res.status is ao.Status.OPTIMAL and res.solver["certified"]
+        assert res.solver["mi_longest_hop_m"] == pytest.approx(d_opt, rel=1e-3)
+
+
+def test_every_reported_feasible_chain_passes_the_verifier():
+    scn = ao.generate_city("downtown", 3)
+    for method, start in (("arm2air", ao.CoarseChainStart()), ("nlp", ao.StraightLineStart()),
+                          ("nlp", ao.CoarseChainStart())):
+        res = ao.solve(scn, method=method, warm_start=start, time_limit=60)
+        if res.chain is not None:
+            again = ao.evaluate(scn, res.chain)
+            assert again.feasible == res.feasible
+            assert (res.status in (ao.Status.OPTIMAL, ao.Status.FEASIBLE)) == again.feasible
+
+
+def test_a_target_beyond_reach_is_infeasible_with_a_reason():
+    scn = wall_scenario(relays=2)
+    res = ao.solve(scn, time_limit=10)
+    assert res.status is ao.Status.INFEASIBLE
+    assert "beyond 3 hops" in res.message
+    assert res.chain is None and set(res.timings_s) == {"total"}     # decided before any corridor work
+
+
+def test_a_warm_start_of_the_wrong_shape_is_rejected():
+    class Bad:
+        def propose(self, scenario):
+            return np.zeros((3, 3))
+
+    with pytest.raises(ao.InputError, match="warm_start"):
+        ao.solve(wall_scenario(), warm_start=Bad())
+    with pytest.raises(ao.InputError, match="method"):
+        ao.solve(wall_scenario(), method="rrt")
+    with pytest.raises(ao.InputError, match="time_limit"):
+        ao.solve(wall_scenario(), time_limit=0)
+
+
+def test_default_warm_start_falls_back_to_the_coarse_chain(monkeypatch):
+    import arm2air_opt._warmstart as ws
+
+    monkeypatch.setattr(ws, "entry_points", lambda group: [])
+    assert isinstance(ws.default_warm_start(), ao.CoarseChainStart)
+
+
+def test_cli_solve_writes_a_result(tmp_path):
+    scn_path = ao.save_scenario(wall_scenario(), tmp_path / "wall.json")
+    out = tmp_path / "result.json"
+    assert cli(["solve", str(scn_path), "--method", "micp", "--out", str(out)]) == 0
+    res = ao.Result.load(out)
+    assert res.status is ao.Status.OPTIMAL and res.feasible
+    warm = tmp_path / "warm.json"
+    warm.write_text(json.dumps(res.chain.tolist()))
+    out2 = tmp_path / "warm_result.json"
+    assert cli(["solve", str(scn_path), "--warm", str(warm), "--out", str(out2)]) == 0
+    assert ao.Result.load(out2).feasible
