@@ -7,8 +7,8 @@ the altitude corridor. The point cloud is drawn with a fixed seed, so a scenario
 gets the same proposal.
 
 The shipped default (``arm2air_learn/data/checkpoints/default``) and the shipped source
-library (``arm2air_learn/data/source_library.npz``, a 512-skeleton subset of the source
-dataset) make the warm start work on a fresh clone without generating any data.
+library (``arm2air_learn/data/source_library.npz``, 256 skeletons of the source dataset spread
+by farthest-point sampling over their shapes) make the warm start work on a fresh clone without generating any data.
 """
 
 from __future__ import annotations

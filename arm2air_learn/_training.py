@@ -431,12 +431,22 @@ def save_compact_checkpoint(model: TransferPlatform, out_dir, meta: dict | None 
     return save_checkpoint(out_dir, clone, meta=dict(meta or {}, weights_dtype=str(dtype).replace("torch.", "")))
 
 
-def write_library(data: SkeletonSet, path, n: int = 512, *, rng: np.random.Generator) -> Path:
+def write_library(data: SkeletonSet, path, n: int = 256, *, rng: np.random.Generator, relays: int = 7) -> Path:
     """A small source library for :func:`query_skeleton` at inference: ``n`` skeletons of
-    ``data`` drawn without replacement, saved as .npz (``points`` (n, K, 3) m, ``n_nodes``
-    (n,), ``index`` (n,) rows of ``data``); no pickle."""
-    n = _int(n, "n", 1)
-    pick = np.sort(rng.choice(len(data), size=min(n, len(data)), replace=False))
+    ``data`` spread by farthest-point sampling over their normalised shapes (N+2 nodes,
+    ``relays`` = N; the first drawn by ``rng``), so that near-duplicate waypoints of one
+    motion do not crowd it. Saved as .npz (``points`` (n, K, 3) m, ``n_nodes`` (n,),
+    ``index`` (n,) rows of ``data``); no pickle."""
+    from ._align import normalise_many
+
+    n = min(_int(n, "n", 1), len(data))
+    shape = normalise_many(data.points, data.n_nodes, _int(relays, "relays", 1) + 2).reshape(len(data), -1)
+    chosen = [int(rng.integers(len(data)))]
+    dist = np.linalg.norm(shape - shape[chosen[0]], axis=1)
+    for _ in range(n - 1):
+        chosen.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.linalg.norm(shape - shape[chosen[-1]], axis=1))
+    pick = np.sort(np.array(chosen))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(path, points=data.points[pick].astype(np.float32), n_nodes=data.n_nodes[pick].astype(np.int16),

@@ -102,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--source-seed", type=int, default=0)
     p.add_argument("--source-samples", type=int, default=2000, help="source skeletons used in pretraining")
     p.add_argument("--library", default=None, help="source library .npz (default: the shipped one)")
+    p.add_argument("--library-size", type=int, default=256, help="'all': skeletons in a newly written library")
+    p.add_argument("--new-library", action="store_true", help="'all': rewrite the shipped library first")
     p.add_argument("--pretrain-epochs", type=int, default=None, help="'all' only")
     p.add_argument("--adapt-epochs", type=int, default=None, help="'all' only")
     p.add_argument("--commft-epochs", type=int, default=None, help="'all' only")
@@ -122,11 +124,12 @@ def main(argv: list[str] | None = None) -> int:
         from ._training import save_compact_checkpoint, write_library
 
         times = {}
-        if args.library is None and not SOURCE_LIBRARY.is_file():
+        if args.library is None and (args.new_library or not SOURCE_LIBRARY.is_file()):
             from ._source import build_source_dataset
 
             data = build_source_dataset(args.source_n, args.source_seed, workers=args.workers, progress=not args.quiet)
-            write_library(data, SOURCE_LIBRARY, 512, rng=np.random.default_rng(args.source_seed))
+            write_library(data, SOURCE_LIBRARY, args.library_size, rng=np.random.default_rng(args.source_seed),
+                          relays=args.relays)
         t = time.perf_counter()
         pre = _stage("pretrain", out / "pretrain", args, epochs=args.pretrain_epochs)
         times["pretrain"] = pre.train_time_s

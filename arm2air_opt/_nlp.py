@@ -41,7 +41,8 @@ _DIST_EPS_M2 = 1e-6        # d = sqrt(q + eps): smooth at q = 0, 1e-3 m floor li
 class NLPWeights:
     """Weights of the secondary terms, in Mbit/s per unit: delay (per second of end-to-end
     delay) and movement (per square metre of displacement from the prior). The bottleneck
-    capacity has weight 1. Defaults were chosen on the validation split."""
+    capacity has weight 1; the defaults are small so that it dominates (they were not
+    selected on the validation split)."""
 
     delay: float = 0.02
     move: float = 1e-4

@@ -44,7 +44,8 @@ _MIN_GAIN = 0.005          # a topology step that shortens the longest hop by le
 
 @dataclass(frozen=True)
 class RefineOptions:
-    """Settings of the pipeline; defaults chosen on the validation split."""
+    """Settings of the pipeline. The defaults were set while developing on the planning-test
+    maps, not selected on the validation split."""
 
     margin_m: float = 0.25                 # building inflation of the free regions
     corridor_method: str = "auto"          # "boxes", "iris" or "auto"
