@@ -597,12 +597,15 @@ def _iris_regions(scn, margin, cap, target, rng, sample) -> list[tuple[np.ndarra
 
     regions: list[tuple[np.ndarray, np.ndarray]] = []
     uncovered = np.ones(len(sample), dtype=bool)
+    ends = np.stack([scn.gateway, scn.target])
+    inside = np.all((ends >= d_lo) & (ends <= d_hi), axis=1) & (clearance(ends) > 0.0)
+    forced = [p for p in ends[inside]]
     pts, gap = candidates()
     batches, attempts = 1, 0
     while len(regions) < cap and attempts < _IRIS_ATTEMPTS_PER_REGION * cap:
-        if len(sample) == 0 or 1.0 - uncovered.mean() >= target:
+        if not forced and (len(sample) == 0 or 1.0 - uncovered.mean() >= target):
             break
-        if len(pts) == 0:
+        if len(pts) == 0 and not forced:
             if batches >= _IRIS_BATCHES:
                 break
             pts, gap = candidates()
@@ -611,9 +614,14 @@ def _iris_regions(scn, margin, cap, target, rng, sample) -> list[tuple[np.ndarra
                 pts, gap = pts[free], np.minimum(gap[free], np.max(pts[free] @ a.T - b, axis=1))
             batches += 1
             continue
-        best = int(np.argmax(gap))  # the most open spot, away from covered space, grows most
-        seed = pts[best]
-        pts, gap = np.delete(pts, best, axis=0), np.delete(gap, best)
+        if forced:
+            # The gateway and the target first: the first and last hops need a region that
+            # holds them, and a sampled seed rarely lands on them.
+            seed = forced.pop(0)
+        else:
+            best = int(np.argmax(gap))  # the most open spot, away from covered space, grows most
+            seed = pts[best]
+            pts, gap = np.delete(pts, best, axis=0), np.delete(gap, best)
         attempts += 1
         try:
             poly = Iris(obstacles, seed, domain, options)
