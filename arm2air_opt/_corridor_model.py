@@ -34,7 +34,9 @@ from ._scenario import Scenario
 __all__ = ["CorridorProblem", "ConicMIP", "FORMS", "build_corridor_problem", "infer_assignment"]
 
 FORMS = ("bigm", "hull")
-_CONTAIN_TOL = 1e-7
+# Mixed-integer backends meet constraints to about 1e-6, so their points may sit that far
+# outside a region; the regions keep margin_m (0.25 m) from every building, so this is safe.
+_CONTAIN_TOL = 2e-6
 
 
 @dataclass(frozen=True, eq=False)

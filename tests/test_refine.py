@@ -293,3 +293,15 @@ def test_cli_solve_writes_a_result(tmp_path):
     out2 = tmp_path / "warm_result.json"
     assert cli(["solve", str(scn_path), "--warm", str(warm), "--out", str(out2)]) == 0
     assert ao.Result.load(out2).feasible
+
+
+def test_the_fast_path_takes_a_mixed_integer_chain_as_it_is():
+    # Backends meet constraints to about 1e-6; their chains must still be recognised as
+    # lying in their regions, so that the fast path alone refines them.
+    scn = wall_scenario()
+    certified = ao.solve(scn, method="micp", time_limit=60)
+    fast = ao.solve(scn, warm_start=ao.ChainStart(certified.chain), time_limit=60,
+                    options=ao.RefineOptions(topology_steps=()))
+    assert fast.feasible, fast.message
+    assert "mi" not in fast.solver                      # no mixed-integer solve was needed
+    assert fast.metrics.d_max_m == pytest.approx(certified.solver["mi_longest_hop_m"], rel=1e-4)
