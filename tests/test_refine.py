@@ -298,7 +298,8 @@ def test_cli_solve_writes_a_result(tmp_path):
 def test_the_fast_path_takes_a_mixed_integer_chain_as_it_is():
     # Backends meet constraints to about 1e-6; their chains must still be recognised as
     # lying in their regions, so that the fast path alone refines them.
-    scn = wall_scenario()
+    family, seed = ao.split_specs("val")[2]        # a map whose optimum sits ~1e-6 outside
+    scn = ao.generate_city(family, seed, split="val")
     certified = ao.solve(scn, method="micp", time_limit=60)
     fast = ao.solve(scn, warm_start=ao.ChainStart(certified.chain), time_limit=60,
                     options=ao.RefineOptions(topology_steps=()))
