@@ -7,8 +7,9 @@ Methods (by name):
   hops are assigned the free regions that already hold them and polished by the NLP; hard
   constraints decide before the objective. When the best chain's quality is short (its
   longest hop exceeds the straight-line lower bound by more than ``quality_slack``), a
-  topology search solves the corridor model restricted to regions near the chain and the
-  prior (one ring of neighbours, then two), then endpoint adjustment re-assigns each hop to
+  topology search solves the corridor model restricted to regions near the chain, the
+  prior and the coarse grid route (the chain's own regions, then one ring of neighbours),
+  then endpoint adjustment re-assigns each hop to
   the region that now holds it with the most room and polishes again while that helps.
 - ``micp``: the corridor model cold, with a named backend (default ``scip``, exact), then
   the same NLP polish on its assignment. Its solver statistics carry the certified optimum.
@@ -26,6 +27,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ._coarse import coarse_chain
 from ._corridor_model import CorridorProblem, build_corridor_problem, infer_assignment
 from ._corridors import Corridors, free_space_corridors
 from ._errors import InputError
@@ -265,6 +267,13 @@ def _arm2air(run: _Run, warm: np.ndarray, prior: np.ndarray) -> Result:
     if not _quality_ok(run, best):
         run.solver["topology_search"] = True
         bases = [run.chain(prior)] + ([best.chain] if best is not None and best.feasible else [run.chain(warm)])
+        # A route of its own, from the free-space grid, so that a warm start on the wrong
+        # side of a block does not confine the search to that side.
+        t = time.perf_counter()
+        coarse = coarse_chain(run.scn)
+        run._add("coarse_route", t)
+        if coarse.chain is not None:
+            bases.append(coarse.chain)
         for window, rings in opts.topology_steps:
             if run.left() <= 0:
                 break
