@@ -50,6 +50,8 @@ def _stage(stage: str, out: Path, args, init=None, epochs: int | None = None):
     from ._teachers import build_teachers
     from ._training import run_stage, source_samples, teacher_samples
 
+    if stage in ("adapt", "commft", "full") and init is None:
+        raise InputError("--init", None, f"stage {stage!r} needs --init CKPT")
     settings = _settings(stage, args, epochs)
     rng = np.random.default_rng(args.seed)
     meta: dict = {}
@@ -73,8 +75,6 @@ def _stage(stage: str, out: Path, args, init=None, epochs: int | None = None):
             val = teacher_samples(build_teachers(vmaps, kind, workers=args.workers, progress=not args.quiet),
                                   library, rng=np.random.default_rng(args.seed + 1), swap=False)
             meta["val_maps"] = len(vmaps)
-    if stage in ("adapt", "commft", "full") and init is None:
-        raise InputError("--init", None, f"stage {stage!r} needs --init CKPT")
     res = run_stage(stage, samples, settings, init=init, val=val, out_dir=out, progress=not args.quiet, meta=meta)
     last = res.log[-1] if res.log else {}
     print(f"{stage}: {len(samples)} samples, {res.trainable:,} / {res.total:,} trainable, "

@@ -110,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
         args.subsets, args.epochs, args.eval_maps = 2, 3, 6
     out = Path(args.out)
     write_run_info(out, "fewshot", vars(args))
-    pool = ao.split_scenarios("train")[: args.pool]
+    # maps without a verified communication teacher cannot be drawn
+    pool = [t.scenario for t in build_teachers(ao.split_scenarios("train")[: args.pool], "communication",
+                                               workers=args.workers)]
     library = load_source_library()
     holdout = ao.split_scenarios("comm-holdout")[: args.eval_maps]
     eval_teachers = build_teachers(holdout, "communication", workers=args.workers)
