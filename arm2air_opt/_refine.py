@@ -46,14 +46,16 @@ _MIN_GAIN = 0.005          # a topology step that shortens the longest hop by le
 
 @dataclass(frozen=True)
 class RefineOptions:
-    """Settings of the pipeline. The defaults were set while developing on the planning-test
-    maps, not selected on the validation split."""
+    """Settings of the pipeline. ``quality_slack`` was selected on the validation split; the
+    others were set while developing and not tuned on a split."""
 
     margin_m: float = 0.25                 # building inflation of the free regions
     corridor_method: str = "auto"          # "boxes", "iris" or "auto"
     weights: NLPWeights = field(default_factory=NLPWeights)
     lateral_samples: int = 4               # geometrically diverse candidates
-    quality_slack: float = 0.01            # topology search when D > (1 + slack) * D_lb
+    # Topology search when D > (1 + slack) * D_lb; selected on the validation split by
+    # `python -m studies.tune_refine` (the fastest slack keeping 95 % of maps within 1 %).
+    quality_slack: float = 0.03
     # Topology search: (chain-index window, overlap-graph rings) of each restriction tried.
     topology_steps: tuple[tuple[int, int], ...] = ((1, 0), (1, 1))
     topology_backend: str = "highs"
