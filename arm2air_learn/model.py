@@ -10,7 +10,8 @@ Four token groups, each plus a learned type embedding:
 Skeleton node j and relay query j share the position code j. A pre-norm self-attention
 encoder mixes the concatenated tokens, and a bounded head (tanh) on the query outputs gives
 normalised coordinates, mapped into the workspace and corridor by the task frame of
-:mod:`arm2air_learn._features`.
+:mod:`arm2air_learn._features`. The head's output is an offset from the evenly spaced
+start-goal chain (clamped into the box), so an untrained model proposes that chain.
 
 Masking (ablations "No Source Prior", "No PCD", and padding): masked tokens are removed
 from attention through ``src_key_padding_mask``: nothing attends to them, so their values
@@ -128,6 +129,11 @@ class TransferPlatform(nn.Module):
         # LoRA wrappers on linear1/linear2 (see arm2air_learn._lora).
         use_python_path(self.encoder)
         self.head = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 3))
+        # The head predicts an offset from the evenly spaced start-goal chain; a near-zero
+        # last layer makes an untrained model propose that chain instead of a clump at the
+        # box centre, so training starts from the straight-line baseline.
+        nn.init.normal_(self.head[-1].weight, std=1e-2)
+        nn.init.zeros_(self.head[-1].bias)
 
     # ------------------------------------------------------------------------- forward
 
@@ -169,7 +175,8 @@ class TransferPlatform(nn.Module):
             torch.ones(b, 1, dtype=torch.bool, device=dev), keep_pts, keep_skel, batch.relay_valid,
         ], dim=1)                                                               # (B, T)
         h = self.encoder(tokens, src_key_padding_mask=~keep)                    # (B, T, d)
-        return torch.tanh(self.head(h[:, -nb:]))                                # (B, Nb, 3)
+        offset = 2.0 * torch.tanh(self.head(h[:, -nb:]))                        # (B, Nb, 3)
+        return torch.clamp(_straight_anchor(batch, nb) + offset, -1.0, 1.0)     # (B, Nb, 3)
 
     @torch.no_grad()
     def predict(self, features: list[TaskFeatures], *, mask_skeleton: bool = False,
@@ -196,6 +203,17 @@ class TransferPlatform(nn.Module):
     def adaptation_mode(self) -> tuple[int, int]:
         """Freeze all but adapters, relay queries and head; returns (trainable, total)."""
         return mark_adaptation_trainable(self)
+
+
+def _straight_anchor(batch: TaskBatch, nb: int) -> torch.Tensor:
+    """(B, Nb, 3) output coordinates of relay j at fraction j / (N+1) of the way from the
+    task's start to its goal (task frame, read from the scene token's first six features,
+    which are never masked)."""
+    first, last = batch.scene[:, 0:3], batch.scene[:, 3:6]                      # (B, 3) task frame
+    j = torch.arange(1, nb + 1, device=first.device, dtype=first.dtype)         # (Nb,)
+    frac = j[None] / (batch.n_relays[:, None].to(first.dtype) + 1.0)            # (B, Nb)
+    task = first[:, None] + frac[..., None] * (last - first)[:, None]           # (B, Nb, 3)
+    return (task - batch.out_center[:, None]) / batch.out_half[:, None]
 
 
 def output_to_world(a: torch.Tensor, batch: TaskBatch) -> torch.Tensor:

@@ -31,15 +31,18 @@ def _library(seed=0, m=8):
     return AlignedPriorStart(arms)
 
 
-def _samples(n=6):
+def _samples(n=6, swap=True):
     scn = wall_scenario()
     teacher = Teacher(scn, detour_chain(scn)[1:-1], "geometric")
     lib = _library()
-    return teacher_samples([teacher] * (n // 2), lib, rng=np.random.default_rng(0))
+    return teacher_samples([teacher] * (n // 2 if swap else n), lib, rng=np.random.default_rng(0), swap=swap)
 
 
 def test_tiny_training_lowers_the_loss():
-    samples = _samples(4)
+    # Without the swapped twins: the wall map is mirror-symmetric, so a teacher and its twin
+    # have the same inputs in the task frame and mirrored targets, whose best fit is the
+    # straight line the untrained model already proposes.
+    samples = _samples(4, swap=False)
     s = TrainSettings(epochs=30, batch_size=4, lr=3e-3, warmup_steps=2, seed=0, threads=1)
     model = prepare_model("scratch", config=TINY, seed=0)
     before = float(np.mean(task_rmse(model, samples)))
