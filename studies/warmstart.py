@@ -198,8 +198,10 @@ def _plot(summary: list[dict], rows: list[dict], path: Path) -> None:
     ax_t.set_xscale("log")
     ax_t.set_yticks(y, starts)
     ax_t.set_xlabel("time per map [s] (log)")
-    ax_t.legend(loc="lower right")
+    ax_t.legend(loc="upper right")
     ax_g.axvline(1.0, color="grey", ls="--", lw=1)
+    ax_g.set_xscale("symlog", linthresh=0.01)             # small gaps and 100 % (infeasible) both visible
+    ax_g.set_xlim(-0.002, 150)
     ax_g.set_yticks(y, [""] * len(starts))
     ax_g.set_xlabel("bottleneck gap to certified optimum [%] (100 = infeasible)")
     fig.suptitle("Refinement from different starts")
