@@ -97,3 +97,25 @@ def format_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
     lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in cells]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
+
+
+def plot_vs_paper(labels: list[str], ours: list, paper: list[tuple[float, float]], path: Path, *,
+                  ylabel: str, title: str = "") -> None:
+    """Bars of this run's mean +- std (one array of values per label) beside the paper's."""
+    from matplotlib.figure import Figure
+
+    import numpy as np
+
+    fig = Figure(figsize=(max(5.0, 1.1 * len(labels) + 1.5), 3.4), layout="constrained")
+    ax = fig.add_subplot()
+    xs = np.arange(len(labels))
+    values = [np.asarray(v, dtype=float) for v in ours]
+    ax.bar(xs - 0.2, [v.mean() for v in values], 0.4, yerr=[v.std(ddof=1) if len(v) > 1 else 0.0 for v in values],
+           capsize=3, label="this run")
+    ax.bar(xs + 0.2, [m for m, _ in paper], 0.4, yerr=[s for _, s in paper], capsize=3, label="paper")
+    ax.set_xticks(xs, labels, rotation=20 if len(labels) > 3 else 0, ha="right" if len(labels) > 3 else "center")
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    ax.legend()
+    fig.savefig(path, dpi=120)

@@ -22,7 +22,7 @@ import numpy as np
 import arm2air_opt as ao
 from arm2air_learn._provider import TransformerWarmStart, load_source_library
 from arm2air_learn._teachers import build_teachers
-from studies._runs import ResultsTable, format_table, write_run_info
+from ._runs import ResultsTable, format_table, plot_vs_paper, write_run_info
 
 PAPER = {"full": (3.156, 1.325), "no_prior": (3.704, 1.636), "no_pcd": (8.071, 2.112), "no_lora": (7.407, 1.975),
          "no_commft": (7.922, 1.784)}
@@ -74,23 +74,9 @@ def summarise(rows: list[dict]) -> list[dict]:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     vs = [v for v in LABELS if any(r["variant"] == v for r in rows)]
-    ours = [np.array([float(r["rmse_m"]) for r in rows if r["variant"] == v]) for v in vs]
-    fig, ax = plt.subplots(figsize=(6, 3.4))
-    xs = np.arange(len(vs))
-    ax.bar(xs - 0.2, [o.mean() for o in ours], 0.4, yerr=[o.std(ddof=1) if len(o) > 1 else 0 for o in ours],
-           capsize=3, label="this run")
-    ax.bar(xs + 0.2, [PAPER[v][0] for v in vs], 0.4, yerr=[PAPER[v][1] for v in vs], capsize=3, label="paper")
-    ax.set_xticks(xs, [LABELS[v] for v in vs], rotation=20, ha="right")
-    ax.set_ylabel("direct relay RMSE (m)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    ours = [[float(r["rmse_m"]) for r in rows if r["variant"] == v] for v in vs]
+    plot_vs_paper([LABELS[v] for v in vs], ours, [PAPER[v][:2] for v in vs], path, ylabel="direct relay RMSE (m)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,7 +25,7 @@ import arm2air_opt as ao
 from arm2air_learn._provider import load_source_library
 from arm2air_learn._teachers import build_teachers
 from arm2air_learn._training import TrainSettings, run_stage, task_rmse, teacher_samples
-from studies._runs import ResultsTable, format_table, write_run_info
+from ._runs import ResultsTable, format_table, plot_vs_paper, write_run_info
 
 PAPER = {"scratch": (6.669, 1.409, 1.383e6), "full": (3.241, 0.099, 1.383e6), "lora": (3.092, 0.146, 0.134e6)}
 METHODS = {"scratch": ("scratch", 1e-3), "full": ("full", 5e-4), "lora": ("adapt", 2e-3)}
@@ -75,24 +75,10 @@ def summarise(rows: list[dict]) -> list[dict]:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     ms = [m for m in METHODS if any(x["method"] == m for x in rows)]
-    ours = [np.array([float(x["rmse_m"]) for x in rows if x["method"] == m]) for m in ms]
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    xs = np.arange(len(ms))
-    ax.bar(xs - 0.2, [v.mean() for v in ours], 0.4, yerr=[v.std(ddof=1) if len(v) > 1 else 0 for v in ours],
-           label="this run", capsize=3)
-    ax.bar(xs + 0.2, [PAPER[m][0] for m in ms], 0.4, yerr=[PAPER[m][1] for m in ms], label="paper", capsize=3)
-    ax.set_xticks(xs, [LABELS[m] for m in ms])
-    ax.set_ylabel("relay RMSE (m)")
-    ax.set_title("one training map per family")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    ours = [[float(x["rmse_m"]) for x in rows if x["method"] == m] for m in ms]
+    plot_vs_paper([LABELS[m] for m in ms], ours, [PAPER[m][:2] for m in ms], path, ylabel="relay RMSE (m)",
+                  title="one training map per family")
 
 
 def main(argv: list[str] | None = None) -> int:
