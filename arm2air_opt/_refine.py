@@ -127,14 +127,14 @@ class _Run:
         self._add("verify", t)
         return _Candidate(label, relays, chain, m, self.score(m, relays, prior), assignment, nlp)
 
-    def polish(self, label, start, prior, assignment, duals=None) -> _Candidate:
+    def polish(self, label, start, prior, assignment) -> _Candidate:
         if self.nlp is None:
             t = time.perf_counter()
             self.nlp = refinement_nlp(self.scn.relays, self.problem.A.shape[1])
             self._add("nlp_build", t)
         A, b = self.problem.region_halfspaces(assignment)
         t = time.perf_counter()
-        sol = self.nlp.solve(self.scn, start, prior, A, b, self.options.weights, duals=duals, time_limit=self.left())
+        sol = self.nlp.solve(self.scn, start, prior, A, b, self.options.weights, time_limit=self.left())
         self._add("nlp", t)
         self.solver["nlp_solves"] += 1
         self.solver["nlp_iterations"] += sol.iterations
@@ -299,7 +299,7 @@ def _arm2air(run: _Run, warm: np.ndarray, prior: np.ndarray) -> Result:
 
 def _adjust(run: _Run, best: _Candidate | None, prior: np.ndarray) -> _Candidate | None:
     """Endpoint adjustment: re-assign each hop to the region that holds it with the most
-    room and polish again (primal-dual warm start when the assignment is unchanged)."""
+    room and polish again, while the assignment changes and the chain improves."""
     if best is None or not best.feasible:
         return best
     for _ in range(run.options.adjust_rounds):
