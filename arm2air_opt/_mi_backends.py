@@ -78,7 +78,12 @@ def solve_corridor_problem(
         raise InputError("backend", backend, f"must be one of {list(BACKENDS)}")
     if not time_limit > 0:
         raise InputError("time_limit", time_limit, "must be positive")
-    options = dict(options or {})
+    sol = _dispatch(problem, backend, form, time_limit, dict(options or {}))
+    return replace(sol, stats={**sol.stats, "restriction": problem.restriction,
+                               "allowed_pairs": problem.n_assignments})
+
+
+def _dispatch(problem, backend, form, time_limit, options) -> CorridorSolution:
     start = time.perf_counter()
     empty = problem.empty_hops()
     if empty:
