@@ -23,6 +23,8 @@ free points that lies in the union of the regions.
 
 from __future__ import annotations
 
+import itertools
+
 import math
 import time
 import weakref
@@ -239,6 +241,7 @@ def free_space_corridors(scn: Scenario, *, method: str = "auto", margin_m: float
         rng = np.random.default_rng(COVERAGE_SEED + 1) if rng is None else rng
         cap = _IRIS_MAX_REGIONS if max_regions is None else int(max_regions)
         regions = _iris_regions(scn, margin, cap, float(coverage_target), rng, sample)
+        regions += _endpoint_boxes(scn, margin, regions)
         out = _polytope_corridors(regions, margin, sample, t0)
     if cacheable:
         per_scn[key] = out
@@ -537,6 +540,69 @@ def _inflated_polytopes(scn: Scenario, margin: float, d_lo, d_hi):
             if np.all(vx.max(axis=0) > d_lo) and np.all(vx.min(axis=0) < d_hi):
                 out.append((a, b, vx))
     return out
+
+
+def _endpoint_boxes(scn: Scenario, margin: float, regions) -> list[tuple[np.ndarray, np.ndarray]]:
+    """A free box around the gateway and around the target when no region holds them.
+
+    The first and last hops need a region that holds their fixed end. Iris can miss one, for
+    instance at the corridor floor beside low buildings whose inflated tops reach just into
+    the corridor. The box starts as the cube inside the endpoint's clearance ball and grows
+    face by face (bisection) until it would meet an inflated part or leave the domain.
+    """
+    d_lo, d_hi = _domain(scn)
+    parts = _inflated_polytopes(scn, margin, d_lo, d_hi)
+    out = []
+    for point in (scn.gateway, scn.target):
+        if not np.all((point >= d_lo) & (point <= d_hi)):
+            continue
+        if any(np.all(a @ point <= b + _CONTAIN_TOL) for a, b in regions + out):
+            continue
+        clearance = min((float(np.max(a @ point - b)) for a, b, _ in parts), default=np.inf)
+        if clearance <= 0.0:
+            continue                       # the endpoint lies within margin_m of a building
+        half = min(clearance / np.sqrt(3.0), float(np.max(d_hi - d_lo)))
+        lo, hi = np.maximum(point - half, d_lo), np.minimum(point + half, d_hi)
+        for _ in range(2):                 # two rounds: a face may move once its neighbours did
+            for axis, side in itertools.product(range(3), (0, 1)):
+                lo, hi = _grow_face(lo, hi, axis, side, d_lo, d_hi, parts)
+        eye = np.eye(3)
+        out.append((np.vstack([eye, -eye]), np.concatenate([hi, -lo])))
+    return out
+
+
+def _grow_face(lo, hi, axis, side, d_lo, d_hi, parts, steps: int = 20):
+    """Move one face of a free box outward as far as it stays free (bisection)."""
+    limit = d_hi[axis] if side else d_lo[axis]
+    current = hi[axis] if side else lo[axis]
+
+    def moved(value):
+        l2, h2 = lo.copy(), hi.copy()
+        (h2 if side else l2)[axis] = value
+        return l2, h2
+
+    if _box_is_free(*moved(limit), parts):
+        return moved(limit)
+    good, bad = current, limit
+    for _ in range(steps):
+        mid = 0.5 * (good + bad)
+        if _box_is_free(*moved(mid), parts):
+            good = mid
+        else:
+            bad = mid
+    return moved(good)
+
+
+def _box_is_free(lo, hi, parts) -> bool:
+    """No inflated part meets the box's interior (LP: deepest point of the part in the box)."""
+    for a, b, vx in parts:
+        if np.any(vx.max(axis=0) <= lo) or np.any(vx.min(axis=0) >= hi):
+            continue
+        res = linprog(np.array([0.0, 0.0, 0.0, -1.0]), A_ub=np.column_stack([a, np.ones(len(b))]), b_ub=b,
+                      bounds=[*zip(lo, hi), (None, 1.0)], method="highs")
+        if res.status == 0 and res.x[3] > _ADJ_TOL:
+            return False
+    return True
 
 
 def _separate(a, b, parts, verts, first) -> tuple[np.ndarray, np.ndarray]:
