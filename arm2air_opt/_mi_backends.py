@@ -222,12 +222,13 @@ def _solve_highs(problem, mip: ConicMIP, time_limit, options, start) -> Corridor
     def add_cuts(directions_per_cone):
         # u . (G z + h) - z[t] <= 0 for each direction u of each cone.
         for (G, off, t), dirs in zip(mip.cones, directions_per_cone):
+            cols = np.unique(G.indices)                       # the few variables the cone reads
+            Gc = G[:, cols].toarray()                         # (3, len(cols))
+            idx = np.concatenate([cols, [t]]).astype(np.int32)
             for u in dirs:
-                row = (u @ G.toarray()).ravel()
-                cols = np.flatnonzero(row)
-                idx = np.concatenate([cols, [t]]).astype(np.int32)
-                val = np.concatenate([row[cols], [-1.0]])
-                h.addRow(-inf, float(-u @ off), len(idx), idx, val)
+                val = np.concatenate([u @ Gc, [-1.0]])
+                keep = val != 0.0                             # no explicit zeros in the matrix
+                h.addRow(-inf, float(-u @ off), int(keep.sum()), idx[keep], val[keep])
 
     add_cuts([_initial_directions()] * len(mip.cones))
     rounds, nodes, bound, z, code = 0, 0, None, None, "kNotset"

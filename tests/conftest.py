@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import ast
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -36,3 +39,14 @@ def detour_chain(scn: ao.Scenario) -> np.ndarray:
         [55.0, 62.0, 5.0], [65.0, 56.0, 5.0], [75.0, 50.0, 5.0],
     ])
     return ao.as_chain(scn, relays)
+
+
+def imported_packages(path: Path) -> set[str]:
+    """Top-level packages a source file imports; a relative import counts as "relative"."""
+    names = set()
+    for node in ast.walk(ast.parse(Path(path).read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            names.add(node.module.split(".")[0] if node.level == 0 and node.module else "relative")
+    return names

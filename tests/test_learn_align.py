@@ -1,6 +1,5 @@
 """Skeleton alignment (Eq. align): resampling, normalisation, alignment and the query."""
 
-import ast
 import pathlib
 
 import numpy as np
@@ -11,7 +10,7 @@ from arm2air_learn._align import (
     AlignedPriorStart, align_many, align_skeleton, normalise_many, normalise_skeleton, query_skeleton,
     resample_polyline, stack_skeletons,
 )
-from conftest import wall_scenario
+from conftest import imported_packages, wall_scenario
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -243,13 +242,5 @@ def test_aligned_prior_start_proposes_the_queried_relays():
 
 
 def test_alignment_module_is_numpy_only():
-    tree = ast.parse((ROOT / "arm2air_learn" / "_align.py").read_text())
-    names = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
-        elif isinstance(node, ast.ImportFrom) and node.level > 0:
-            names.add("relative")
+    names = imported_packages(ROOT / "arm2air_learn" / "_align.py")
     assert names <= {"__future__", "collections", "numbers", "numpy", "arm2air_opt"}, names

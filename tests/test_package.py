@@ -1,12 +1,13 @@
 """Package boundaries of the design: arm2air_opt imports without torch and never imports
 the learned side, the baselines or the studies."""
 
-import ast
 import pathlib
 import subprocess
 import sys
 
 import arm2air_opt as ao
+
+from conftest import imported_packages
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -19,24 +20,13 @@ def test_arm2air_opt_imports_without_torch():
     assert done.returncode == 0, done.stderr
 
 
-def _imports(path: pathlib.Path) -> set[str]:
-    tree = ast.parse(path.read_text())
-    names = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
-    return names
-
-
 def test_no_upward_imports():
     forbidden = {"arm2air_opt": {"arm2air_learn", "baselines", "studies", "torch"},
                  "arm2air_learn": {"baselines", "studies"},
                  "baselines": {"arm2air_learn", "studies"}}
     for package, banned in forbidden.items():
         for path in (ROOT / package).rglob("*.py"):
-            assert not (_imports(path) & banned), (path, _imports(path) & banned)
+            assert not (imported_packages(path) & banned), (path, imported_packages(path) & banned)
 
 
 def test_public_api_is_explicit():
