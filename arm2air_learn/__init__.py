@@ -19,7 +19,7 @@ from ._align import (AlignedPriorStart, align_many, align_skeleton, normalise_ma
 from ._arm_scenes import SCENE_KINDS, ArmScene, generate_arm_scene, scene_point_cloud
 from ._arms import ARMS, ArmSpec, arm_names, arm_urdf, load_arm, urdf_path, write_urdfs
 from ._features import (EXTRA_FIELDS, GLOBAL_DIM, N_POINTS, SCENE_FIELDS, TaskBatch, TaskFeatures, TaskInput,
-                        box_point_cloud, collate, features_from_scenario, scene_features, task_from_boxes,
+                        box_point_cloud, collate, features_from_scenario, mirrored, scene_features, task_from_boxes,
                         task_from_scenario, to_output, to_world)
 
 # name -> private module, imported on first access (they need torch, pytorch-kinematics or OMPL)
@@ -29,12 +29,14 @@ _LAZY = {
                      "sample_configuration", "interpolate_waypoints"], "_motion"),
     **dict.fromkeys(["SkeletonSet", "SkeletonSource", "PlannedArmSource", "build_source_dataset",
                      "default_cache_dir"], "_source"),
-    **dict.fromkeys(["TransferConfig", "TransferPlatform", "output_to_world", "relay_loss"], "model"),
+    **dict.fromkeys(["TransferConfig", "TransferPlatform", "Hypotheses", "output_to_world", "relay_loss",
+                     "hypotheses_loss"], "model"),
     **dict.fromkeys(["LoRALinear", "inject_lora", "lora_modules", "merge_lora", "unmerge_lora",
                      "mark_adaptation_trainable", "count_parameters", "use_python_path"], "_lora"),
     **dict.fromkeys(["save_checkpoint", "load_checkpoint", "read_checkpoint_info"], "_checkpoint"),
     **dict.fromkeys(["TEACHER_KINDS", "Teacher", "TeacherSettings", "build_teachers", "solve_teacher"], "_teachers"),
-    **dict.fromkeys(["STAGES", "TrainSettings", "run_stage", "train_model", "task_rmse", "teacher_samples"], "_training"),
+    **dict.fromkeys(["STAGES", "TrainSettings", "run_stage", "train_model", "task_rmse", "teacher_samples",
+                     "teacher_log_ratio"], "_training"),
     **dict.fromkeys(["TransformerWarmStart", "DEFAULT_CHECKPOINT", "SOURCE_LIBRARY", "load_source_library"],
                     "_provider"),
 }
@@ -64,6 +66,6 @@ __all__ = [
     "resample_polyline", "stack_skeletons", "SCENE_KINDS", "ArmScene", "generate_arm_scene", "scene_point_cloud",
     "ARMS", "ArmSpec", "arm_names", "arm_urdf", "load_arm", "urdf_path", "write_urdfs", "EXTRA_FIELDS",
     "GLOBAL_DIM", "N_POINTS", "SCENE_FIELDS", "TaskBatch", "TaskFeatures", "TaskInput", "box_point_cloud",
-    "collate", "features_from_scenario", "scene_features", "task_from_boxes", "task_from_scenario", "to_output",
+    "collate", "features_from_scenario", "mirrored", "scene_features", "task_from_boxes", "task_from_scenario", "to_output",
     "to_world", "default_aligned_start", "default_learned_start", *_LAZY,
 ]

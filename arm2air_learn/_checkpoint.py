@@ -19,7 +19,9 @@ from .model import TransferConfig, TransferPlatform
 __all__ = ["save_checkpoint", "load_checkpoint", "read_checkpoint_info", "CHECKPOINT_FORMAT"]
 
 CHECKPOINT_FORMAT = "arm2air-transfer-platform"
-_FORMAT_VERSION = 1
+# 2: K hypotheses and the score head. A version-1 checkpoint (one output, no score head) is
+# refused with a message that says so: retrain it.
+_FORMAT_VERSION = 2
 _WEIGHTS = "model.safetensors"
 _CONFIG = "config.json"
 
@@ -73,7 +75,9 @@ def read_checkpoint_info(path_dir) -> dict:
     if not isinstance(info, dict) or info.get("format") != CHECKPOINT_FORMAT:
         raise InputError("config.json", str(path), f"is not a {CHECKPOINT_FORMAT} checkpoint")
     if info.get("format_version") != _FORMAT_VERSION:
-        raise InputError("format_version", info.get("format_version"), f"must be {_FORMAT_VERSION}")
+        raise InputError("format_version", info.get("format_version"),
+                         f"must be {_FORMAT_VERSION} (version 1 predates the hypotheses and the score head: "
+                         f"retrain with python -m arm2air_learn.train)")
     return info
 
 

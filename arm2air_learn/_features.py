@@ -35,7 +35,7 @@ if TYPE_CHECKING:  # annotations only: the numpy side imports without torch
 __all__ = [
     "EXTRA_FIELDS", "GLOBAL_DIM", "N_POINTS", "SCENE_FIELDS", "TaskInput", "TaskFeatures", "TaskBatch",
     "task_from_scenario", "task_from_boxes", "box_point_cloud", "scene_features",
-    "features_from_scenario", "to_world", "to_output", "collate",
+    "features_from_scenario", "to_world", "to_output", "collate", "mirrored",
 ]
 
 N_POINTS = 96
@@ -230,6 +230,25 @@ def scene_features(task: TaskInput, n_points: int = N_POINTS) -> TaskFeatures:
 def features_from_scenario(scenario: ao.Scenario, prior, *, rng: np.random.Generator,
                            n_points: int = N_POINTS) -> TaskFeatures:
     return scene_features(task_from_scenario(scenario, prior, rng=rng, n_points=n_points), n_points)
+
+
+_MIRROR_SCENE_SLOTS = [SCENE_FIELDS.index(n) for n in ("start_y", "goal_y", "out_center_y")]
+
+
+def mirrored(feats: TaskFeatures) -> TaskFeatures:
+    """The same task seen in its mirror image across the vertical plane through start and
+    goal: every task-frame y changes sign, and so does the frame's second axis, so that the
+    world (teacher, feasible box, the map back to it) is unchanged. The map is the mirror of
+    the world; its optimum the mirror of the optimum. An exact augmentation."""
+    scene = feats.scene.copy()
+    scene[_MIRROR_SCENE_SLOTS] *= -1.0
+    flip = np.array([1.0, -1.0, 1.0])
+    rotation = feats.rotation.copy()
+    rotation[1] *= -1.0
+    return TaskFeatures(scene=scene, cloud=feats.cloud * flip, cloud_valid=feats.cloud_valid,
+                        skeleton=feats.skeleton * flip, n_relays=feats.n_relays, origin=feats.origin,
+                        rotation=rotation, scale=feats.scale, out_center=feats.out_center * flip,
+                        out_half=feats.out_half, lo=feats.lo, hi=feats.hi)
 
 
 def to_world(a, feats: TaskFeatures) -> np.ndarray:

@@ -26,7 +26,7 @@ __all__ = ["LoRALinear", "inject_lora", "lora_modules", "merge_lora", "unmerge_l
            "FEED_FORWARD_TARGETS", "ADAPTATION_PREFIXES"]
 
 FEED_FORWARD_TARGETS = ("linear1", "linear2")       # the FFN of nn.TransformerEncoderLayer
-ADAPTATION_PREFIXES = ("query_embed", "head")       # trained with the adapters in adaptation
+ADAPTATION_PREFIXES = ("query_embed", "head", "score_head")   # trained with the adapters in adaptation
 
 
 class LoRALinear(nn.Module):

@@ -104,16 +104,35 @@ class TransformerWarmStart:
 
     def predict(self, scenario: ao.Scenario, prior=None, *, mask_skeleton: bool = False,
                 mask_points: bool = False) -> np.ndarray:
-        """(N, 3) predicted relays, metres, inside the workspace and the corridor."""
+        """(N, 3) relays of the top-ranked hypothesis, metres, inside the workspace and the corridor."""
+        feats = self._checked_features(scenario, prior)
+        with torch.inference_mode(), _one_thread():
+            a = self.model.normalised(collate([feats]), mask_skeleton=mask_skeleton, mask_points=mask_points)
+        return to_world(a[0].double().numpy(), feats)
+
+    def proposals(self, scenario: ao.Scenario, prior=None) -> ao.Proposals:
+        """Every hypothesis of the model, best ranked first, and the model's estimate of the
+        optimal chain's longest hop (learned: not a bound)."""
+        feats = self._checked_features(scenario, prior)
+        with torch.inference_mode(), _one_thread():
+            out = self.model.hypotheses(collate([feats]))
+        logits = out.logits[0].double().numpy()
+        p = np.exp(logits - logits.max())
+        p /= p.sum()
+        order = np.argsort(-logits, kind="stable")
+        relays = np.stack([to_world(out.normalised[0, k].double().numpy(), feats) for k in order])
+        straight = float(np.linalg.norm(scenario.target - scenario.gateway)) / scenario.n_hops
+        estimate = straight * float(torch.exp(out.log_ratio[0].double()))
+        return ao.Proposals(relays, tuple(f"hypothesis {k} (p {p[k]:.2f})" for k in order),
+                            estimate if np.isfinite(estimate) and estimate > 0 else None)
+
+    def _checked_features(self, scenario: ao.Scenario, prior):
         if not isinstance(scenario, ao.Scenario):
             raise InputError("scenario", type(scenario).__name__, "must be a Scenario")
         if scenario.relays > self.model.config.max_relays:
             raise InputError("scenario.relays", scenario.relays,
                              f"exceeds the model's max_relays={self.model.config.max_relays}")
-        feats = self._features(scenario, None if prior is None else ao.as_chain(scenario, prior))
-        with torch.inference_mode(), _one_thread():
-            a = self.model.normalised(collate([feats]), mask_skeleton=mask_skeleton, mask_points=mask_points)
-        return to_world(a[0].double().numpy(), feats)
+        return self._features(scenario, None if prior is None else ao.as_chain(scenario, prior))
 
     def _features(self, scenario: ao.Scenario, prior):
         """TaskFeatures of (scenario, prior or the library's prior), memoised by identity

@@ -1,6 +1,7 @@
 """Training stages of the transfer platform: samples, the seeded training loop, and stages.
 
-Stages (Eq. loss: per task the mean squared relay error in world metres, ``relay_loss``):
+Stages (Eq. loss: per task the mean squared relay error in world metres, ``relay_loss``,
+taken winner-takes-all over the model's K hypotheses, ``hypotheses_loss``):
 
 - ``pretrain``: source pretraining on arm skeletons, all parameters train.
 - ``adapt``: target adaptation from the pretrained checkpoint with LoRA (Eq. lora) on the
@@ -17,17 +18,32 @@ arm motion m in arm scene s:
   point cloud, workspace = the scene bounds (the bounding box of the scene's boxes, the floor
   z = 0 and every skeleton of the motion, grown by 5 cm), corridor = the whole box height;
 - source-skeleton tokens: the normalised skeleton (Eq. align's p_hat, N+2 nodes) of a
-  *different* configuration of the same motion, its start configuration (waypoint 0; for
-  waypoint 0 itself, its last waypoint), posed on this configuration's base-to-flange chord
-  (the inverse of the normalisation: the chord scaled, x along it, z the vertical made
-  orthogonal to it);
+  *different* configuration, posed on this configuration's base-to-flange chord (the
+  inverse of the normalisation: the chord scaled, x along it, z the vertical made
+  orthogonal to it). With ``prior="other-motion"`` it is a configuration of another motion
+  in another scene, drawn at random: like the library skeleton of the target domain it
+  gives an arm's shape but not the answer, so the model must read the obstacles and the
+  anchors to place the chain. With ``prior="same-motion"`` it is this motion's start
+  configuration (waypoint 0; for waypoint 0 itself, its last), close to the answer, which
+  teaches the model to carry the skeleton tokens over to the queries. ``"mixed"`` (the
+  default) draws one of the two per sample. Measured (the encoder's output spread over 16
+  validation maps, which starts at 0.10): every variant first collapses to an
+  input-independent mean chain (0.004 after 50 steps); same-motion recovers fastest (0.06
+  after 300 steps), other-motion slowest (0.006 after 300), so pretraining must run well past
+  the collapse;
 - teacher: this configuration's skeleton resampled by arc length to N+2 nodes, its N
   interior nodes (N = ``relays``, 7 by default).
 
 The target task (``teacher_samples``): ``task_from_scenario(scn, prior=X0)`` with X0 the
 aligned skeleton that :func:`query_skeleton` picks from the source library, teacher = the
 teacher relays. Each teacher also enters with gateway and target swapped (the chain read
-backwards), and each map with ``cloud_draws`` point-cloud draws.
+backwards) and in its mirror image (:func:`mirrored`), and each map with ``cloud_draws``
+point-cloud draws; all of these are exact symmetries of the task. Target samples also carry
+the teacher's longest hop as the log ratio to the straight-line bound, for the score head.
+
+With a validation set, the weights of the epoch with the lowest validation loss (the training
+loss on the validation samples, so that the hypotheses, their ranking and the estimate all
+count) are the ones kept: the checkpoint is chosen on the validation split.
 
 Determinism: everything random comes from the settings' seed (weights, shuffling, dropout,
 point clouds); on the CPU ``torch.use_deterministic_algorithms(True)`` holds during
@@ -47,20 +63,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-import arm2air_opt as ao
 from arm2air_opt import InputError
 
 from ._align import AlignedPriorStart, normalise_skeleton, resample_polyline
 from ._checkpoint import load_checkpoint, save_checkpoint
-from ._features import N_POINTS, TaskFeatures, collate, features_from_scenario, scene_features, task_from_boxes
+from ._features import (N_POINTS, TaskFeatures, collate, features_from_scenario, mirrored, scene_features,
+                        task_from_boxes)
 from ._lora import count_parameters, lora_modules, merge_lora
 from ._source import SkeletonSet
 from ._teachers import Teacher, swapped_teacher
-from .model import TransferConfig, TransferPlatform, relay_loss
+from .model import TransferConfig, TransferPlatform, hypotheses_loss, per_task_sq
 
 __all__ = ["STAGES", "TrainSettings", "Sample", "StageResult", "source_samples", "teacher_samples",
            "train_model", "task_rmse", "prepare_model", "run_stage", "write_loss_curves",
-           "save_compact_checkpoint", "write_library", "pose_on_chord"]
+           "save_compact_checkpoint", "write_library", "pose_on_chord", "teacher_log_ratio"]
 
 STAGES = ("pretrain", "adapt", "commft", "scratch", "full")
 _BOUNDS_MARGIN_M = 0.05
@@ -99,11 +115,13 @@ class TrainSettings:
 
 @dataclass(frozen=True, eq=False)
 class Sample:
-    """Model inputs of one task and its teacher ``target`` (N, 3) world metres."""
+    """Model inputs of one task, its teacher ``target`` (N, 3) world metres and, where known,
+    ``log_ratio``: log of the teacher's longest hop over the straight-line bound |t-g|/(N+1)."""
 
     features: TaskFeatures
     target: np.ndarray
     label: str = ""
+    log_ratio: float = float("nan")
 
 
 @dataclass(eq=False)
@@ -140,9 +158,15 @@ def pose_on_chord(p_hat, start, goal) -> np.ndarray:
     return out
 
 
+SOURCE_PRIORS = ("mixed", "other-motion", "same-motion")
+
+
 def source_samples(data: SkeletonSet, relays: int = 7, *, rng: np.random.Generator,
-                   indices=None, n_points: int = N_POINTS) -> list[Sample]:
+                   indices=None, n_points: int = N_POINTS, prior: str = "mixed") -> list[Sample]:
     """The source task of the module docstring for skeletons ``indices`` (all by default)."""
+    if prior not in SOURCE_PRIORS:
+        raise InputError("prior", prior, f"must be one of {SOURCE_PRIORS}")
+    prior_from = prior
     if not isinstance(data, SkeletonSet):
         raise InputError("data", type(data).__name__, "must be a SkeletonSet")
     relays = _int(relays, "relays", 1)
@@ -158,7 +182,13 @@ def source_samples(data: SkeletonSet, relays: int = 7, *, rng: np.random.Generat
     for i in indices:
         i = int(i)
         m, w, s = int(data.motion[i]), int(data.waypoint[i]), int(data.scene[i])
-        other = row[(m, 0)] if w != 0 else row[(m, last[m])]
+        same = prior_from == "same-motion" or (prior_from == "mixed" and rng.random() < 0.5)
+        if same:
+            other = row[(m, 0)] if w != 0 else row[(m, last[m])]
+        else:
+            other = int(rng.integers(len(data)))
+            while int(data.motion[other]) == m and len(last) > 1:
+                other = int(rng.integers(len(data)))
         skel = data.skeleton(i)
         start, goal = skel[0], skel[-1]
         if m not in bounds:
@@ -182,9 +212,10 @@ def source_samples(data: SkeletonSet, relays: int = 7, *, rng: np.random.Generat
 
 
 def teacher_samples(teachers, library: AlignedPriorStart, *, rng: np.random.Generator, swap: bool = True,
-                    cloud_draws: int = 1, n_points: int = N_POINTS) -> list[Sample]:
+                    mirror: bool = True, cloud_draws: int = 1, n_points: int = N_POINTS) -> list[Sample]:
     """Target-domain samples: each teacher (and, with ``swap``, its endpoint-swapped twin)
-    with the library's aligned prior and ``cloud_draws`` point clouds."""
+    with the library's aligned prior and ``cloud_draws`` point clouds, each also in its
+    mirror image with ``mirror``."""
     if not isinstance(library, AlignedPriorStart):
         raise InputError("library", type(library).__name__, "must be an AlignedPriorStart")
     cloud_draws = _int(cloud_draws, "cloud_draws", 1)
@@ -202,10 +233,21 @@ def teacher_samples(teachers, library: AlignedPriorStart, *, rng: np.random.Gene
         prior = library.query(t.scenario)[1]
         p = t.scenario.provenance
         label = f"{p.family} {p.seed}" + (" swapped" if t.info.get("augmented") else "")
+        ratio = teacher_log_ratio(t)
         for _ in range(cloud_draws):
             f = features_from_scenario(t.scenario, prior, rng=rng, n_points=n_points)
-            out.append(Sample(f, np.asarray(t.relays), label))
+            out.append(Sample(f, np.asarray(t.relays), label, ratio))
+            if mirror:
+                out.append(Sample(mirrored(f), np.asarray(t.relays), label + " mirrored", ratio))
     return out
+
+
+def teacher_log_ratio(teacher: Teacher) -> float:
+    """log(longest hop of the teacher / straight-line bound |t - g| / (N+1))."""
+    scn = teacher.scenario
+    hops = np.linalg.norm(np.diff(teacher.chain, axis=0), axis=1)
+    bound = float(np.linalg.norm(scn.target - scn.gateway)) / scn.n_hops
+    return float(np.log(hops.max() / bound)) if bound > 0 else float("nan")
 
 
 # ------------------------------------------------------------------------- training loop
@@ -243,8 +285,9 @@ def _lr_at(step: int, total: int, s: TrainSettings) -> float:
 
 
 def task_rmse(model: TransferPlatform, samples, *, mask_skeleton: bool = False, mask_points: bool = False,
-              batch_size: int = 64) -> np.ndarray:
-    """(len(samples),) per-task RMSE, metres: sqrt of Eq. loss, eval mode, no grad."""
+              batch_size: int = 64, best_of_k: bool = False) -> np.ndarray:
+    """(len(samples),) per-task RMSE, metres: sqrt of Eq. loss, eval mode, no grad; of the
+    top-ranked hypothesis, or with ``best_of_k`` of the hypothesis nearest the teacher."""
     samples = list(samples)
     out = []
     was = model.training
@@ -254,22 +297,48 @@ def task_rmse(model: TransferPlatform, samples, *, mask_skeleton: bool = False, 
             for k in range(0, len(samples), batch_size):
                 part = samples[k:k + batch_size]
                 batch = collate([s.features for s in part], [s.target for s in part])
-                pred = model(batch, mask_skeleton=mask_skeleton, mask_points=mask_points)
-                sq = ((pred - batch.target) ** 2).sum(-1) * batch.relay_valid
-                per = sq.sum(1) / batch.relay_valid.sum(1)
+                masks = dict(mask_skeleton=mask_skeleton, mask_points=mask_points)
+                if best_of_k:
+                    per = per_task_sq(model.world_hypotheses(batch, **masks).normalised, batch.target,
+                                      batch.relay_valid).min(1).values
+                else:
+                    per = per_task_sq(model(batch, **masks), batch.target, batch.relay_valid)
                 out.append(per.double().sqrt().numpy())
     finally:
         model.train(was)
     return np.concatenate(out) if out else np.zeros(0)
 
 
+def validation_loss(model: TransferPlatform, samples, batch_size: int = 64) -> float:
+    """The training loss (winner-takes-all relays, ranking, ratio) on ``samples``, eval mode:
+    the criterion that picks the epoch to keep, as it scores every head the refinement uses."""
+    samples = list(samples)
+    total, weight = 0.0, 0
+    was = model.training
+    model.eval()
+    try:
+        with torch.inference_mode():
+            for k in range(0, len(samples), batch_size):
+                part = samples[k:k + batch_size]
+                batch = collate([s.features for s in part], [s.target for s in part])
+                ratio = torch.tensor([s.log_ratio for s in part], dtype=torch.float32)
+                loss, _ = hypotheses_loss(model.world_hypotheses(batch), batch.target, batch.relay_valid, ratio)
+                total += float(loss) * len(part)
+                weight += len(part)
+    finally:
+        model.train(was)
+    return total / max(weight, 1)
+
+
 def train_model(model: TransferPlatform, samples, settings: TrainSettings, *, val=None, progress: bool = True,
                 tag: str = "train") -> list[dict]:
     """Train the parameters of ``model`` that require grad on ``samples`` (Eq. loss).
 
-    Returns one row per epoch: epoch, step, train_loss (mean over the epoch's batches,
-    m^2), train_rmse (its square root, m), val_rmse (mean per-task RMSE on ``val``, m, or
-    NaN), lr, elapsed_s.
+    Returns one row per epoch: epoch, step, train_loss (mean over the epoch's batches of
+    the winner's Eq. loss, m^2), train_rmse (its square root, m), val_rmse (mean per-task
+    top-1 RMSE on ``val``, m, or NaN), val_loss (the training loss on ``val``: every head's
+    part), lr, elapsed_s. With ``val``, the model ends with the weights of the epoch of the
+    lowest val_loss (``best`` True in that row).
     """
     samples = list(samples)
     if not samples:
@@ -281,6 +350,7 @@ def train_model(model: TransferPlatform, samples, settings: TrainSettings, *, va
     per_epoch = math.ceil(len(samples) / s.batch_size)
     total = per_epoch * s.epochs if s.max_steps is None else min(per_epoch * s.epochs, s.max_steps)
     log: list[dict] = []
+    best_val, best_state = math.inf, None
     t0 = time.perf_counter()
     with _Deterministic(s):
         rng = np.random.default_rng(s.seed)
@@ -295,14 +365,15 @@ def train_model(model: TransferPlatform, samples, settings: TrainSettings, *, va
                     break
                 part = [samples[j] for j in order[k:k + s.batch_size]]
                 batch = collate([p.features for p in part], [p.target for p in part])
+                ratio = torch.tensor([p.log_ratio for p in part], dtype=torch.float32)
                 for group in opt.param_groups:
                     group["lr"] = _lr_at(step, total, s)
-                loss = relay_loss(model(batch), batch.target, batch.relay_valid)
+                loss, parts = hypotheses_loss(model.world_hypotheses(batch), batch.target, batch.relay_valid, ratio)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, s.grad_clip)
                 opt.step()
-                losses.append(float(loss.detach()))
+                losses.append(parts["relay"])
                 step += 1
                 if progress and s.log_every and step % s.log_every == 0:
                     print(f"[{tag}] step {step}/{total} loss {losses[-1]:.4f} m^2 "
@@ -310,9 +381,17 @@ def train_model(model: TransferPlatform, samples, settings: TrainSettings, *, va
             if not losses:
                 break
             val_rmse = float(np.mean(task_rmse(model, val))) if val else float("nan")
+            val_loss = validation_loss(model, val) if val else float("nan")
             row = {"epoch": epoch, "step": step, "train_loss": float(np.mean(losses)),
                    "train_rmse": float(np.sqrt(np.mean(losses))), "val_rmse": val_rmse,
-                   "lr": _lr_at(max(step - 1, 0), total, s), "elapsed_s": time.perf_counter() - t0}
+                   "lr": _lr_at(max(step - 1, 0), total, s), "elapsed_s": time.perf_counter() - t0,
+                   "val_loss": val_loss, "best": False}
+            if val and val_loss < best_val:
+                best_val = val_loss
+                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                for r in log:
+                    r["best"] = False
+                row["best"] = True
             log.append(row)
             if progress:
                 print(f"[{tag}] epoch {epoch}/{s.epochs} step {step}/{total} loss {row['train_loss']:.4f} m^2 "
@@ -320,6 +399,8 @@ def train_model(model: TransferPlatform, samples, settings: TrainSettings, *, va
                       file=sys.stderr, flush=True)
             if step >= total:
                 break
+    if best_state is not None:
+        model.load_state_dict(best_state)
     model.eval()
     return log
 
@@ -377,6 +458,8 @@ def run_stage(stage: str, samples, settings: TrainSettings, *, init=None, config
             "init": str(init) if isinstance(init, (str, Path)) else None, **(meta or {})}
     if log and math.isfinite(log[-1]["val_rmse"]):
         info["final_val_rmse"] = log[-1]["val_rmse"]
+        kept = next(r for r in log if r.get("best"))
+        info.update(kept_epoch=kept["epoch"], kept_val_rmse=kept["val_rmse"])
     res = StageResult(stage, model, log, elapsed, trainable, total, meta=info)
     if out_dir is not None:
         out = Path(out_dir)
@@ -390,7 +473,7 @@ def write_loss_curves(log: list[dict], out_dir, title: str = "") -> tuple[Path, 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "loss.csv"
-    cols = ["epoch", "step", "train_loss", "train_rmse", "val_rmse", "lr", "elapsed_s"]
+    cols = ["epoch", "step", "train_loss", "train_rmse", "val_rmse", "val_loss", "lr", "elapsed_s"]
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.DictWriter(f, cols)
         w.writeheader()
@@ -404,9 +487,9 @@ def write_loss_curves(log: list[dict], out_dir, title: str = "") -> tuple[Path, 
 
     fig, ax = plt.subplots(figsize=(5, 3.2))
     ep = [r["epoch"] for r in log]
-    ax.plot(ep, [r["train_rmse"] for r in log], label="train RMSE")
+    ax.plot(ep, [r["train_rmse"] for r in log], label="train RMSE (best of K)")
     if any(math.isfinite(r["val_rmse"]) for r in log):
-        ax.plot(ep, [r["val_rmse"] for r in log], label="val RMSE")
+        ax.plot(ep, [r["val_rmse"] for r in log], label="val RMSE (top-ranked)")
     ax.set_xlabel("epoch")
     ax.set_ylabel("RMSE (m)")
     ax.set_title(title)

@@ -13,6 +13,13 @@ normalised coordinates, mapped into the workspace and corridor by the task frame
 :mod:`arm2air_learn._features`. The head's output is an offset from the evenly spaced
 start-goal chain (clamped into the box), so an untrained model proposes that chain.
 
+Hypotheses: the head gives K chains per task (``hypotheses``), trained winner-takes-all, so
+that a detour to the left and one to the right can both be proposed instead of their
+average (the straight chain). A score head on the global token and the pooled query outputs
+ranks them (K logits: which one lies nearest the teacher) and estimates the teacher's longest hop as a ratio to the
+straight-line bound |t - g| / (N+1) (its log): the refinement's learned, uncertified
+quality gate.
+
 Masking (ablations "No Source Prior", "No PCD", and padding): masked tokens are removed
 from attention through ``src_key_padding_mask``: nothing attends to them, so their values
 cannot reach the relay outputs. Padding (cloud points, skeleton nodes and relay queries
@@ -24,7 +31,8 @@ on the batch it is in. The global token and a task's own queries are never maske
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -35,16 +43,17 @@ from arm2air_opt import InputError
 from ._features import GLOBAL_DIM, N_POINTS, TaskBatch, TaskFeatures, collate, to_world
 from ._lora import FEED_FORWARD_TARGETS, count_parameters, inject_lora, mark_adaptation_trainable, use_python_path
 
-__all__ = ["TransferConfig", "TransferPlatform", "output_to_world", "relay_loss"]
+__all__ = ["TransferConfig", "TransferPlatform", "Hypotheses", "output_to_world", "relay_loss", "per_task_sq",
+           "hypotheses_loss"]
 
 _TYPE_GLOBAL, _TYPE_POINT, _TYPE_SKELETON, _TYPE_QUERY = range(4)
 
 
 @dataclass(frozen=True)
 class TransferConfig:
-    """Sizes of the platform. The defaults give the paper's 1.39 M parameters, and 0.135 M
-    trainable in LoRA adaptation (rank 12 on both feed-forward linears of 8 layers, plus
-    the relay queries and the head)."""
+    """Sizes of the platform. The defaults give 1.40 M parameters (the paper: about 1.38 M),
+    and 0.149 M trainable in LoRA adaptation (rank 12 on both feed-forward linears of 8
+    layers, plus the relay queries, the head of K = ``hypotheses`` chains and the score head)."""
 
     d_model: int = 112
     heads: int = 8
@@ -57,9 +66,11 @@ class TransferConfig:
     lora_rank: int = 12
     lora_alpha: float = 24.0
     lora_dropout: float = 0.0
+    hypotheses: int = 4
 
     def __post_init__(self) -> None:
-        for name in ("d_model", "heads", "layers", "ff_dim", "n_points", "max_relays", "scene_dim", "lora_rank"):
+        for name in ("d_model", "heads", "layers", "ff_dim", "n_points", "max_relays", "scene_dim", "lora_rank",
+                     "hypotheses"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(name, value, "must be an integer >= 1")
@@ -92,7 +103,8 @@ def _mlp(d_in: int, d: int) -> nn.Sequential:
 
 
 class TransferPlatform(nn.Module):
-    """Skeleton-conditioned relay predictor; ``forward(batch)`` -> (B, Nb, 3) world metres.
+    """Skeleton-conditioned relay predictor; ``forward(batch)`` -> (B, Nb, 3) world metres
+    (the top-ranked hypothesis); :meth:`hypotheses` gives all K with their scores.
 
     ``seed`` makes the initial weights a function of the seed alone (the global torch RNG
     is left as it was); without it they come from the global RNG.
@@ -128,7 +140,12 @@ class TransferPlatform(nn.Module):
         # One forward for training and inference: the fused inference kernel would bypass
         # LoRA wrappers on linear1/linear2 (see arm2air_learn._lora).
         use_python_path(self.encoder)
-        self.head = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 3))
+        self.head = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 3 * c.hypotheses))
+        # K ranking logits and the log ratio of the optimum's longest hop to the straight-line
+        # bound, from the global token and the mean of the relay queries' outputs: the queries
+        # carry the chain the model places (the global token alone was never trained in
+        # pretraining, and gave a constant estimate through a frozen backbone).
+        self.score_head = nn.Sequential(nn.Linear(2 * d, d // 2), nn.GELU(), nn.Linear(d // 2, c.hypotheses + 1))
         # The head predicts an offset from the evenly spaced start-goal chain; a near-zero
         # last layer makes an untrained model propose that chain instead of a clump at the
         # box centre, so training starts from the straight-line baseline.
@@ -138,13 +155,20 @@ class TransferPlatform(nn.Module):
     # ------------------------------------------------------------------------- forward
 
     def forward(self, batch: TaskBatch, *, mask_skeleton=False, mask_points=False) -> torch.Tensor:
-        """(B, Nb, 3) relay positions in metres, inside each task's feasible box.
-        Padded relays (``batch.relay_valid`` False) carry values to be ignored."""
+        """(B, Nb, 3) relay positions in metres (the top-ranked hypothesis), inside each
+        task's feasible box. Padded relays (``batch.relay_valid`` False) carry values to be ignored."""
         a = self.normalised(batch, mask_skeleton=mask_skeleton, mask_points=mask_points)  # (B, Nb, 3)
         return output_to_world(a, batch)
 
     def normalised(self, batch: TaskBatch, *, mask_skeleton=False, mask_points=False) -> torch.Tensor:
-        """(B, Nb, 3) bounded outputs in (-1, 1), before the map to the world.
+        """(B, Nb, 3) bounded outputs in (-1, 1) of the top-ranked hypothesis."""
+        out = self.hypotheses(batch, mask_skeleton=mask_skeleton, mask_points=mask_points)
+        top = out.logits.argmax(1)                                              # (B,)
+        return out.normalised[torch.arange(len(top), device=top.device), top]
+
+    def hypotheses(self, batch: TaskBatch, *, mask_skeleton=False, mask_points=False) -> "Hypotheses":
+        """All K hypotheses: bounded outputs (B, K, Nb, 3) in (-1, 1) before the map to the
+        world, their ranking logits (B, K) and the log-ratio estimate (B,).
 
         ``mask_skeleton`` / ``mask_points``: a bool for the whole batch or a (B,) bool
         tensor per task; masked groups are dropped from attention.
@@ -175,8 +199,22 @@ class TransferPlatform(nn.Module):
             torch.ones(b, 1, dtype=torch.bool, device=dev), keep_pts, keep_skel, batch.relay_valid,
         ], dim=1)                                                               # (B, T)
         h = self.encoder(tokens, src_key_padding_mask=~keep)                    # (B, T, d)
-        offset = 2.0 * torch.tanh(self.head(h[:, -nb:]))                        # (B, Nb, 3)
-        return torch.clamp(_straight_anchor(batch, nb) + offset, -1.0, 1.0)     # (B, Nb, 3)
+        k = c.hypotheses
+        offset = 2.0 * torch.tanh(self.head(h[:, -nb:]))                        # (B, Nb, 3K)
+        offset = offset.view(b, nb, k, 3).transpose(1, 2)                       # (B, K, Nb, 3)
+        a = torch.clamp(_straight_anchor(batch, nb)[:, None] + offset, -1.0, 1.0)  # (B, K, Nb, 3)
+        q_valid = batch.relay_valid[..., None].to(h.dtype)                      # (B, Nb, 1)
+        pooled = (h[:, -nb:] * q_valid).sum(1) / q_valid.sum(1).clamp(min=1.0)  # (B, d)
+        score = self.score_head(torch.cat([h[:, 0], pooled], dim=-1))           # (B, K+1)
+        return Hypotheses(a, score[:, :k], score[:, k])
+
+    def world_hypotheses(self, batch: TaskBatch, **masks) -> "Hypotheses":
+        """:meth:`hypotheses` with the chains mapped to world metres (B, K, Nb, 3)."""
+        out = self.hypotheses(batch, **masks)
+        b, k, nb, _ = out.normalised.shape
+        flat = out.normalised.reshape(b, k * nb, 3)
+        world = output_to_world(flat.view(b * k, nb, 3), _repeat(batch, k)).view(b, k, nb, 3)
+        return Hypotheses(world, out.logits, out.log_ratio)
 
     @torch.no_grad()
     def predict(self, features: list[TaskFeatures], *, mask_skeleton: bool = False,
@@ -205,6 +243,22 @@ class TransferPlatform(nn.Module):
         return mark_adaptation_trainable(self)
 
 
+class Hypotheses(NamedTuple):
+    """K chains per task with their ranking logits (B, K) and the estimate (B,) of
+    log(longest hop of the optimum / straight-line bound)."""
+
+    normalised: torch.Tensor
+    logits: torch.Tensor
+    log_ratio: torch.Tensor
+
+
+def _repeat(batch: TaskBatch, k: int) -> TaskBatch:
+    """The frame tensors of ``batch`` repeated K times per task (for the map to the world)."""
+    rep = {name: getattr(batch, name).repeat_interleave(k, 0) for name in
+           ("origin", "rotation", "scale", "out_center", "out_half", "lo", "hi")}
+    return replace(batch, **rep)
+
+
 def _straight_anchor(batch: TaskBatch, nb: int) -> torch.Tensor:
     """(B, Nb, 3) output coordinates of relay j at fraction j / (N+1) of the way from the
     task's start to its goal (task frame, read from the scene token's first six features,
@@ -227,8 +281,38 @@ def output_to_world(a: torch.Tensor, batch: TaskBatch) -> torch.Tensor:
 def relay_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """Eq. loss: per task (1/N) sum_i ||x~_i - y*_i||^2 over its valid relays, averaged
     over the batch. pred, target (B, Nb, 3); valid (B, Nb). RMSE = sqrt(loss) per task."""
-    sq = ((pred - target) ** 2).sum(-1) * valid                                         # (B, Nb)
-    return (sq.sum(1) / valid.sum(1).clamp(min=1)).mean()                               # ()
+    return per_task_sq(pred, target, valid).mean()                                      # ()
+
+
+def per_task_sq(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """(B, ...) mean squared relay distance per task; pred (B, ..., Nb, 3), target (B, Nb, 3)."""
+    shape = (target.shape[0],) + (1,) * (pred.dim() - target.dim()) + target.shape[1:]
+    sq = ((pred - target.view(shape)) ** 2).sum(-1) * valid.view(shape[:-1])          # (B, ..., Nb)
+    return sq.sum(-1) / valid.sum(1).clamp(min=1).view(shape[:-2])
+
+
+def hypotheses_loss(out: "Hypotheses", target: torch.Tensor, valid: torch.Tensor,
+                    log_ratio: torch.Tensor | None = None, *, spread: float = 0.05,
+                    score_weight: float = 1.0, ratio_weight: float = 100.0) -> tuple[torch.Tensor, dict]:
+    """Winner-takes-all Eq. loss over K world hypotheses (B, K, Nb, 3): the nearest
+    hypothesis takes the loss, the others a share ``spread`` of theirs (so that none is
+    left untrained); the logits learn which one wins (cross entropy), and the ratio head
+    the teacher's log ratio (squared error), where ``log_ratio`` (B,) is given (NaN: unknown).
+    Returns the total and its parts (floats)."""
+    per = per_task_sq(out.normalised, target, valid)                                    # (B, K)
+    best = per.min(1)
+    win = per.argmin(1).detach()
+    relay = (best.values + spread * per.mean(1)).mean()
+    score = nn.functional.cross_entropy(out.logits, win)
+    total = relay + score_weight * score
+    ratio = torch.zeros((), device=per.device)
+    if log_ratio is not None:
+        known = torch.isfinite(log_ratio)
+        if known.any():
+            ratio = ((out.log_ratio[known] - log_ratio[known]) ** 2).mean()
+            total = total + ratio_weight * ratio
+    return total, {"relay": float(best.values.mean().detach()), "score": float(score.detach()),
+                   "ratio": float(ratio.detach())}
 
 
 def _per_task(mask, b: int, device) -> torch.Tensor:

@@ -23,17 +23,19 @@ import numpy as np
 import arm2air_opt as ao
 from arm2air_opt import InputError
 
+from ._teachers import TEACHER_KINDS
+
 __all__ = ["main", "STAGE_DEFAULTS"]
 
 # Per-stage defaults: (epochs, batch size, peak learning rate).
 STAGE_DEFAULTS = {
-    "pretrain": (2, 16, 5e-4),
-    "adapt": (20, 16, 2e-3),
-    "commft": (20, 16, 1e-3),
+    "pretrain": (3, 16, 5e-4),
+    "adapt": (5, 16, 2e-3),
+    "commft": (8, 16, 1e-3),
     "scratch": (20, 16, 1e-3),
     "full": (20, 16, 5e-4),
 }
-_TEACHER_OF = {"adapt": "geometric", "commft": "communication"}
+_TEACHER_OF = {"adapt": "geometric"}      # commft: --commft-teachers; scratch/full: --teachers
 
 
 def _settings(stage: str, args, epochs: int | None = None):
@@ -61,25 +63,33 @@ def _stage(stage: str, out: Path, args, init=None, epochs: int | None = None):
 
         data = build_source_dataset(args.source_n, args.source_seed, workers=args.workers, progress=not args.quiet)
         pick = np.sort(rng.choice(len(data), size=min(args.source_samples, len(data)), replace=False))
-        samples = source_samples(data, args.relays, rng=rng, indices=pick)
-        meta.update(source_n=args.source_n, source_seed=args.source_seed, source_samples=len(samples))
+        samples = source_samples(data, args.relays, rng=rng, indices=pick, prior=args.source_prior)
+        meta.update(source_n=args.source_n, source_seed=args.source_seed, source_samples=len(samples),
+                    source_prior=args.source_prior)
     else:
-        kind = _TEACHER_OF.get(stage, args.teachers)
+        kind = _TEACHER_OF.get(stage, args.commft_teachers if stage == "commft" else args.teachers)
         maps = ao.split_scenarios("train", relays=args.relays)[: args.maps]
+        if args.extra_pairs:
+            from ._teachers import endpoint_variants
+
+            maps = maps + [v for m in maps for v in endpoint_variants(m, args.extra_pairs)]
         teachers = build_teachers(maps, kind, workers=args.workers, progress=not args.quiet)
         library = load_source_library(args.library)
-        samples = teacher_samples(teachers, library, rng=rng, cloud_draws=args.cloud_draws)
-        meta.update(teachers=kind, maps=len(maps), maps_with_teacher=len(teachers))
+        samples = teacher_samples(teachers, library, rng=rng, cloud_draws=args.cloud_draws,
+                                  mirror=not args.no_mirror)
+        meta.update(teachers=kind, maps=len(maps), maps_with_teacher=len(teachers), extra_pairs=args.extra_pairs)
         if args.val_maps:
             vmaps = ao.split_scenarios("val", relays=args.relays)[: args.val_maps]
             val = teacher_samples(build_teachers(vmaps, kind, workers=args.workers, progress=not args.quiet),
-                                  library, rng=np.random.default_rng(args.seed + 1), swap=False)
+                                  library, rng=np.random.default_rng(args.seed + 1), swap=False, mirror=False)
             meta["val_maps"] = len(vmaps)
     res = run_stage(stage, samples, settings, init=init, val=val, out_dir=out, progress=not args.quiet, meta=meta)
     last = res.log[-1] if res.log else {}
+    kept = next((r for r in res.log if r.get("best")), last)
     print(f"{stage}: {len(samples)} samples, {res.trainable:,} / {res.total:,} trainable, "
-          f"{len(res.log)} epochs, final train rmse {last.get('train_rmse', float('nan')):.3f} m, "
-          f"val rmse {last.get('val_rmse', float('nan')):.3f} m, train time {res.train_time_s:.1f} s -> {out}")
+          f"{len(res.log)} epochs, final train rmse (best of K) {last.get('train_rmse', float('nan')):.3f} m, "
+          f"kept epoch {kept.get('epoch', '-')} (val rmse {kept.get('val_rmse', float('nan')):.3f} m), "
+          f"train time {res.train_time_s:.1f} s -> {out}")
     return res
 
 
@@ -93,14 +103,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
     p.add_argument("--maps", type=int, default=90, help="first K maps of the train split (default 90)")
-    p.add_argument("--val-maps", type=int, default=0, help="first K maps of the val split for a val curve")
-    p.add_argument("--teachers", choices=["geometric", "communication"], default="communication",
-                   help="teachers of scratch/full (adapt: geometric, commft: communication)")
+    p.add_argument("--val-maps", type=int, default=30,
+                   help="first K maps of the val split: the val curve, and the epoch whose weights are kept")
+    p.add_argument("--teachers", choices=list(TEACHER_KINDS), default="pipeline",
+                   help="teachers of scratch/full (adapt: geometric; commft: --commft-teachers)")
+    p.add_argument("--commft-teachers", choices=["pipeline", "communication"], default="pipeline",
+                   help="teachers of commft: the refinement from the coarse start (about 2 s a map, the "
+                        "certified optimum within 0.01 %% on the test maps) or the certified optimum (micp)")
+    p.add_argument("--no-mirror", action="store_true", help="leave out the mirror-image target samples")
+    p.add_argument("--extra-pairs", type=int, default=2,
+                   help="other gateway-target pairs per training map, each with its own teacher (default 2)")
     p.add_argument("--relays", type=int, default=7)
-    p.add_argument("--cloud-draws", type=int, default=1, help="point-cloud draws per target sample")
+    p.add_argument("--cloud-draws", type=int, default=2, help="point-cloud draws per target sample")
     p.add_argument("--source-n", type=int, default=10000, help="source dataset size (cached)")
     p.add_argument("--source-seed", type=int, default=0)
-    p.add_argument("--source-samples", type=int, default=2000, help="source skeletons used in pretraining")
+    p.add_argument("--source-samples", type=int, default=8000, help="source skeletons used in pretraining")
+    p.add_argument("--source-prior", choices=["mixed", "other-motion", "same-motion"], default="mixed",
+                   help="skeleton tokens of the source task (see arm2air_learn._training)")
     p.add_argument("--library", default=None, help="source library .npz (default: the shipped one)")
     p.add_argument("--library-size", type=int, default=256, help="'all': skeletons in a newly written library")
     p.add_argument("--new-library", action="store_true",

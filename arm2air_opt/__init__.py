@@ -31,7 +31,7 @@ from ._nlp import NLPSolution, NLPWeights, RefinementNLP, refinement_nlp
 from ._context import Candidate, RefineOptions, SolveContext, better
 from ._methods import METHOD_ENTRY_POINT_GROUP, MethodSpec, get_method, methods, register_method
 from ._refine import solve
-from ._warmstart import (ENTRY_POINT_GROUP, ChainStart, CoarseChainStart, StraightLineStart, WarmStart,
+from ._warmstart import (ENTRY_POINT_GROUP, ChainStart, CoarseChainStart, Proposals, StraightLineStart, WarmStart,
                          default_warm_start)
 from ._metrics import LENGTH_TOL_M, RATE_RTOL, Metrics, MetricsBatch, as_chain, evaluate, evaluate_many, straight_chain
 from ._result import Result, Status
@@ -71,5 +71,6 @@ __all__ = [
     # the method registry and the context every method works with
     "Candidate", "METHOD_ENTRY_POINT_GROUP", "MethodSpec", "SolveContext", "better", "get_method", "methods",
     "register_method",
-    "ENTRY_POINT_GROUP", "ChainStart", "CoarseChainStart", "StraightLineStart", "WarmStart", "default_warm_start",
+    "ENTRY_POINT_GROUP", "ChainStart", "CoarseChainStart", "Proposals", "StraightLineStart", "WarmStart",
+    "default_warm_start",
 ]

@@ -25,7 +25,7 @@ from ._mi_backends import BACKENDS, CorridorSolution, solve_corridor_problem
 from ._nlp import NLPSolution, NLPWeights, refinement_nlp
 from ._result import Result, Status
 from ._scenario import Scenario
-from ._warmstart import CoarseChainStart, default_warm_start, propose_relays
+from ._warmstart import CoarseChainStart, Proposals, default_warm_start, propose_all
 
 if TYPE_CHECKING:
     from ._warmstart import WarmStart
@@ -44,6 +44,10 @@ class RefineOptions:
     # Topology search when D > (1 + slack) * D_lb; selected on the validation split by
     # `python -m studies.tune_refine` (the fastest slack keeping 95 % of maps within 1 %).
     quality_slack: float = 0.03
+    # Or when D <= (1 + learned_slack) * the warm start's estimate of the optimum's longest
+    # hop (an uncertified gate; None: never trust an estimate). Selected on the validation split
+    # by `python -m studies.tune_refine --reference pipeline` with the shipped learned start.
+    learned_slack: float | None = 0.0
     # Topology search: (chain-index window, overlap-graph rings) of each restriction tried.
     topology_steps: tuple[tuple[int, int], ...] = ((1, 0), (1, 1))
     topology_backend: str = "highs"
@@ -56,6 +60,12 @@ class RefineOptions:
             raise InputError("topology_backend", self.topology_backend, f"must be one of {list(BACKENDS)}")
         if not isinstance(self.weights, NLPWeights):
             raise InputError("weights", self.weights, "must be an NLPWeights")
+        for name in ("quality_slack", "learned_slack"):
+            value = getattr(self, name)
+            if value is None and name == "learned_slack":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not -0.5 < value < 1.0:
+                raise InputError(name, value, "must be a number in (-0.5, 1)")
 
 
 @dataclass(eq=False)
@@ -110,7 +120,7 @@ class SolveContext:
             with within("prior"):
                 self.prior_relays = as_chain(scenario, prior)[1:-1]
         self._warm_start = warm_start
-        self._warm_relays: np.ndarray | None = None
+        self._warm: Proposals | None = None
         self._corridors = corridors
         self._problem: CorridorProblem | None = None
         self._nlp = None
@@ -168,23 +178,27 @@ class SolveContext:
         return self._warm_start is not None
 
     def warm_relays(self) -> np.ndarray:
+        """The warm start's top-ranked chain (see :meth:`warm_proposals`)."""
+        return self.warm_proposals().relays[0]
+
+    def warm_proposals(self) -> Proposals:
         """The caller's warm start (default: the registered best start), proposed once. A
         default start that cannot serve this scenario (a learned model made for fewer relays,
         say) gives way to the coarse grid chain, and ``solver["warm_start_fallback"]`` says
         why; a start the caller gave is the caller's to fix, so its errors are raised."""
-        if self._warm_relays is None:
+        if self._warm is None:
             with self.timed("warm_start"):
                 start = self._warm_start if self._warm_start is not None else default_warm_start()
                 try:
-                    self._warm_relays = propose_relays(start, self.scenario)
+                    self._warm = propose_all(start, self.scenario)
                 except Exception as exc:
                     if self._warm_start is not None:
                         raise
                     self.solver["warm_start_fallback"] = f"{getattr(start, 'name', type(start).__name__)}: {exc}"
                     start = CoarseChainStart()
-                    self._warm_relays = propose_relays(start, self.scenario)
+                    self._warm = propose_all(start, self.scenario)
             self.solver.setdefault("warm_start", getattr(start, "name", type(start).__name__))
-        return self._warm_relays
+        return self._warm
 
     def chain(self, relays: np.ndarray) -> np.ndarray:
         """(N+2, 3): the gateway, the relays, the target."""

@@ -3,11 +3,14 @@
 Methods (by name):
 
 - ``arm2air``: the paper's refinement (Algorithm 1, lines 7-10). Candidates from the warm
-  start, the prior, a blend of the two and laterally displaced samples; each candidate's
-  hops are assigned the free regions that already hold them and polished by the NLP; hard
-  constraints decide before the objective. When the best chain's quality is short (its
-  longest hop exceeds the straight-line lower bound by more than ``quality_slack``), a
-  topology search solves the corridor model restricted to regions near the chain, the
+  start (every proposal of a start that ranks several, in rank order), the prior, a blend
+  of the two, the coarse grid route and laterally displaced samples; each candidate's hops are assigned the free
+  regions that already hold them (or, where a hop lies in none, the region it violates
+  least) and polished by the NLP; hard constraints decide before the objective. The quality
+  gate stops at the first chain good enough: its longest hop within ``quality_slack`` of
+  the straight-line lower bound (certified), or within ``learned_slack`` of the warm
+  start's own estimate of the optimum (learned, uncertified; ``solver["gate"]`` says which).
+  When no candidate passes, a topology search solves the corridor model restricted to regions near the chain, the
   prior and the coarse grid route (the chain's own regions, then one ring of neighbours),
   then endpoint adjustment re-assigns each hop to
   the region that now holds it with the most room and polishes again while that helps.
@@ -22,7 +25,7 @@ reported feasible.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -38,7 +41,7 @@ from ._result import Result, Status
 from ._scenario import Scenario
 from ._validate import check_time_limit
 from ._metrics import as_chain
-from ._warmstart import ChainStart, WarmStart
+from ._warmstart import ChainStart, Proposals, WarmStart
 
 __all__ = ["solve"]
 
@@ -112,13 +115,18 @@ def _no_region_result(ctx: SolveContext) -> Result | None:
 # The methods of this package
 
 
-def _candidates(scn: Scenario, warm: np.ndarray, prior: np.ndarray, n_lateral: int):
-    """Warm start, prior, their blend, and chains displaced sideways (sin profile, so the
-    ends stay put) by growing fractions of the gateway-target span, alternating sides."""
-    yield "warm start", warm
+def _candidates(scn: Scenario, proposals: Proposals, prior: np.ndarray, n_lateral: int, route):
+    """The warm start's proposals, the prior, its blend with the top proposal, the coarse
+    grid route (``route()``: relays or None; a route of the free-space grid, independent of
+    the start), and chains displaced sideways (sin profile, so the ends stay put) by growing
+    fractions of the gateway-target span, alternating sides."""
+    warm = proposals.relays[0]
+    yield from zip(proposals.labels, proposals.relays)
     if not np.allclose(prior, warm):
         yield "prior", prior
         yield "blend 0.5", 0.5 * (warm + prior)
+    if (relays := route()) is not None:
+        yield "coarse grid route", relays
     axis = scn.target - scn.gateway
     side = np.array([-axis[1], axis[0], 0.0])
     norm = np.linalg.norm(side)
@@ -139,10 +147,33 @@ def _straight_line_bound(scn: Scenario) -> float:
     return float(np.linalg.norm(scn.target - scn.gateway)) / scn.n_hops
 
 
-def _quality_ok(ctx: SolveContext, cand: Candidate | None) -> bool:
-    if cand is None or not cand.feasible:
-        return False
-    return cand.metrics.d_max_m <= (1 + ctx.options.quality_slack) * _straight_line_bound(ctx.scenario)
+@dataclass(frozen=True)
+class _Gate:
+    """When a chain is good enough to skip the topology search."""
+
+    straight_line_m: float              # certified lower bound on the longest hop
+    estimate_m: float | None            # the warm start's estimate of the optimum (learned)
+    slack: float
+    learned_slack: float | None         # None: the estimate is not trusted
+
+    def passed_by(self, cand: Candidate | None) -> str | None:
+        if cand is None or not cand.feasible:
+            return None
+        d = cand.metrics.d_max_m
+        if d <= (1 + self.slack) * self.straight_line_m:
+            return "straight-line bound (certified)"
+        if self.estimate_m is not None and self.learned_slack is not None \
+                and d <= (1 + self.learned_slack) * max(self.estimate_m, self.straight_line_m):
+            return "learned estimate (uncertified)"
+        return None
+
+    def record(self, solver: dict, best: Candidate | None) -> None:
+        solver["bound_m"] = {"straight_line": self.straight_line_m}
+        feasible = best is not None and best.feasible
+        solver["gap_to_straight_line_bound"] = best.metrics.d_max_m / self.straight_line_m - 1.0 if feasible else None
+        solver["gate"] = {"passed_by": self.passed_by(best), "learned_estimate_m": self.estimate_m,
+                          "gap_to_learned_estimate": (best.metrics.d_max_m / self.estimate_m - 1.0
+                                                      if feasible and self.estimate_m else None)}
 
 
 def arm2air(ctx: SolveContext) -> Result:
@@ -152,11 +183,26 @@ def arm2air(ctx: SolveContext) -> Result:
     opts = ctx.options
     if ctx.out_of_time("the warm start"):
         return ctx.result(None)
-    warm = ctx.warm_relays()
+    proposals = ctx.warm_proposals()
+    warm = proposals.relays[0]
     prior = ctx.prior_relays if ctx.prior_relays is not None else warm
+    gate = _Gate(_straight_line_bound(ctx.scenario), proposals.longest_hop_estimate_m, opts.quality_slack,
+                 opts.learned_slack)
     best = None
     tried = repaired = 0
-    for label, relays in _candidates(ctx.scenario, warm, prior, opts.lateral_samples):
+    routed: list = []
+
+    def route() -> np.ndarray | None:
+        """The coarse grid route's relays, computed once (it costs about 20 ms)."""
+        if not routed:
+            chain = None
+            if not ctx.out_of_time("coarse grid route"):
+                with ctx.timed("coarse_route"):
+                    chain = coarse_chain(ctx.scenario).chain
+            routed.append(None if chain is None else chain[1:-1])
+        return routed[0]
+
+    for label, relays in _candidates(ctx.scenario, proposals, prior, opts.lateral_samples, route):
         if ctx.out_of_time("candidates"):
             break
         # A candidate whose hops are not each inside one free region (a regressed chain never
@@ -168,23 +214,18 @@ def arm2air(ctx: SolveContext) -> Result:
             label, repaired = label + " (repaired)", repaired + 1
         tried += 1
         best = better(best, ctx.polish(label, relays, prior, assignment))
-        if _quality_ok(ctx, best):
+        if gate.passed_by(best):
             break
     ctx.solver["candidates_polished"] = tried
     ctx.solver["candidates_repaired"] = repaired
     ctx.solver["topology_search"] = False
-    if not _quality_ok(ctx, best) and not ctx.out_of_time("candidates"):
+    if not gate.passed_by(best) and not ctx.out_of_time("candidates"):
         ctx.solver["topology_search"] = True
         bases = [ctx.chain(prior)] + ([best.chain] if best is not None and best.feasible else [ctx.chain(warm)])
         # A route of its own, from the free-space grid, so that a warm start on the wrong
         # side of a block does not confine the search to that side.
-        route = None
-        if not ctx.out_of_time("topology search"):
-            with ctx.timed("coarse_route"):
-                route = coarse_chain(ctx.scenario).chain
-        if route is not None:
-            bases.append(route)
-            ctx.verify("coarse grid route", route[1:-1], prior)
+        if (relays := route()) is not None:
+            bases.append(ctx.chain(relays))
         for window, rings in opts.topology_steps:
             if ctx.out_of_time("topology search"):
                 break
@@ -200,14 +241,12 @@ def arm2air(ctx: SolveContext) -> Result:
             gained = best is None or not best.feasible or (
                 found.feasible and found.metrics.d_max_m < (1 - _MIN_GAIN) * best.metrics.d_max_m)
             best = better(best, found)
-            if _quality_ok(ctx, best) or not gained:
+            if gate.passed_by(best) or not gained:
                 break           # good enough, or the neighbourhood holds nothing better
     best = _adjust(ctx, best, prior)
     if best is not None:
         ctx.solver["winner"] = best.label
-        d_lb = _straight_line_bound(ctx.scenario)       # the gate's bound
-        ctx.solver["bound_m"] = {"straight_line": d_lb}
-        ctx.solver["gap_to_straight_line_bound"] = best.metrics.d_max_m / d_lb - 1.0 if best.feasible else None
+        gate.record(ctx.solver, best)
     return ctx.result(best)
 
 

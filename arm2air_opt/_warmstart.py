@@ -1,5 +1,10 @@
 """The warm-start protocol: anything with ``propose(scenario) -> (N, 3)`` relay positions.
 
+A start that knows more may also offer ``proposals(scenario) -> Proposals``: several chains,
+best ranked first, and an estimate of the optimum's longest hop. The refinement polishes
+them in rank order, and may let the estimate stand in for a bound in its quality gate
+(then the result says that the gate was learned, not certified).
+
 ``arm2air_opt`` never imports the learned side. A package that provides a better default
 start registers a factory under the entry-point group ``arm2air_opt.warm_starts``;
 ``default_warm_start()`` takes the first one that loads and falls back to the coarse chain.
@@ -9,6 +14,7 @@ from __future__ import annotations
 
 import warnings
 from importlib.metadata import entry_points
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -18,8 +24,8 @@ from ._errors import InputError
 from ._metrics import as_chain, straight_chain
 from ._scenario import Scenario
 
-__all__ = ["WarmStart", "StraightLineStart", "CoarseChainStart", "ChainStart", "default_warm_start",
-           "propose_relays", "ENTRY_POINT_GROUP"]
+__all__ = ["WarmStart", "Proposals", "StraightLineStart", "CoarseChainStart", "ChainStart", "default_warm_start",
+           "propose_relays", "propose_all", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "arm2air_opt.warm_starts"
 
@@ -29,6 +35,17 @@ class WarmStart(Protocol):
     """Maps a scenario to an (N, 3) array of relay positions (metres)."""
 
     def propose(self, scenario: Scenario) -> np.ndarray: ...
+
+
+@dataclass(frozen=True, eq=False)
+class Proposals:
+    """Ranked starts of one scenario: ``relays`` (K, N, 3) metres, best first, with a
+    ``labels`` entry each; ``longest_hop_estimate_m``: the start's estimate of the optimal
+    chain's longest hop (metres), or None. An estimate is not a bound."""
+
+    relays: np.ndarray
+    labels: tuple[str, ...]
+    longest_hop_estimate_m: float | None = None
 
 
 class StraightLineStart:
@@ -73,6 +90,27 @@ def propose_relays(warm_start, scenario: Scenario) -> np.ndarray:
         raise InputError("warm_start", f"shape {relays.shape}",
                          f"propose() must return finite relays of shape ({scenario.relays}, 3)")
     return relays
+
+
+def propose_all(warm_start, scenario: Scenario) -> Proposals:
+    """The start's ranked ``proposals`` where it has them (checked: finite, (K, N, 3), one
+    label each, a positive estimate or None), else its one ``propose`` as a single proposal."""
+    if not callable(getattr(warm_start, "proposals", None)):
+        return Proposals(propose_relays(warm_start, scenario)[None], ("warm start",))
+    got = warm_start.proposals(scenario)
+    if not isinstance(got, Proposals):
+        raise InputError("warm_start", type(got).__name__, "proposals() must return a Proposals")
+    relays = np.asarray(got.relays, dtype=float)
+    if relays.ndim != 3 or relays.shape[0] < 1 or relays.shape[1:] != (scenario.relays, 3) \
+            or not np.all(np.isfinite(relays)):
+        raise InputError("warm_start", f"shape {relays.shape}",
+                         f"proposals() must hold finite relays of shape (K >= 1, {scenario.relays}, 3)")
+    if len(got.labels) != len(relays):
+        raise InputError("warm_start", len(got.labels), f"proposals() needs one label per chain ({len(relays)})")
+    est = got.longest_hop_estimate_m
+    if est is not None and not (np.isfinite(est) and est > 0):
+        raise InputError("warm_start", est, "proposals()' longest_hop_estimate_m must be a positive number or None")
+    return Proposals(relays, tuple(str(x) for x in got.labels), None if est is None else float(est))
 
 
 def default_warm_start() -> WarmStart:

@@ -18,9 +18,10 @@ __all__ = ["FULL_TRAINING", "QUICK_TRAINING", "checkpoint_digest", "ensure_check
 # Arguments of ``arm2air_learn.train STAGE`` per stage: the full ones are those of the shipped
 # default's pipeline (its config.json ``command``); the quick ones only make a loadable
 # checkpoint in seconds.
-FULL_TRAINING = {"pretrain": [], "adapt": ["--epochs", "40"]}
+FULL_TRAINING = {"pretrain": [], "adapt": []}
 QUICK_TRAINING = {"pretrain": ["--source-n", "64", "--source-samples", "32", "--epochs", "1", "--max-steps", "2"],
-                  "adapt": ["--maps", "3", "--epochs", "2"]}
+                  "adapt": ["--maps", "3", "--epochs", "2", "--val-maps", "0", "--extra-pairs", "0",
+                            "--cloud-draws", "1"]}
 _NEEDS = {"adapt": "pretrain"}
 
 

@@ -1,8 +1,10 @@
 """Input and training-stage ablation (Table "direct relay-position error before
-refinement"): the transfer platform's direct output on the 30 comm-holdout maps, judged
-against their communication teachers.
+refinement"): the transfer platform's direct output (its top-ranked hypothesis) on the 30
+comm-holdout maps, judged against their teachers (``--teachers``: ``pipeline`` by default,
+or the certified ``communication`` ones).
 
-    python -m studies.ablation [--full CKPT] [--pretrained DIR] [--adapt DIR] [--out runs/ablation] [--quick]
+    python -m studies.ablation [--full CKPT] [--pretrained DIR] [--adapt DIR] [--teachers pipeline]
+                               [--out runs/ablation] [--quick]
 
 Variants: Arm2Air (the full model: the shipped default unless ``--full``), No Source Prior
 (the aligned skeleton tokens masked), No PCD (the point-cloud tokens masked), No LoRA (the
@@ -52,7 +54,7 @@ def _provider(path: str | None) -> TransformerWarmStart:
 
 def ablation_task(task: dict) -> dict:
     """One (variant, map) row, run in a worker: the variant's direct output against the
-    map's communication teacher, from the full model's prior."""
+    map's teacher, from the full model's prior."""
     opts, data = task["options"], task["data"]
     scn = ao.scenario_from_dict(data["scenario"])
     prior = _provider(opts["full"]).prior(scn)   # the same prior for every variant
@@ -103,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
                                                  "if missing)")
     p.add_argument("--out", type=Path, default=Path("runs/ablation"))
     p.add_argument("--maps", type=int, default=30, help="comm-holdout maps")
+    p.add_argument("--teachers", choices=["pipeline", "communication"], default="pipeline",
+                   help="teachers judged against: the refinement from the coarse start (the certified optimum "
+                        "within 0.01 %% on the test maps) or the certified optimum itself (micp)")
     p.add_argument("--quick", action="store_true", help="smoke run on 2 maps with tiny pretrain and adapt stages")
     add_runner_arguments(p)
     args = p.parse_args(argv)
@@ -121,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"error: {err}") from None
     write_run_info(out, "ablation", {**vars(args), "out": str(out), **{f"checkpoint_{v}": str(c) for v, c in ckpt.items()}})
     maps = ao.split_scenarios("comm-holdout")[: args.maps]
-    teachers = build_teachers(maps, "communication", workers=teacher_workers)
+    teachers = build_teachers(maps, args.teachers, workers=teacher_workers)
     ckpt = {v: None if c is None else Path(c).resolve() for v, c in ckpt.items()}   # workers may run elsewhere
     full = ckpt["full"]
     digests = {str(c): checkpoint_digest(c) for c in {c for c in ckpt.values() if c is not None}}
@@ -134,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         for v in LABELS:
             c = None if ckpt[v] is None else str(ckpt[v])
             tasks.append(Task("ablation", name, v, "studies.ablation:ablation_task",
-                              options={"variant": v, "full": full_key, "checkpoint": c,
+                              options={"variant": v, "full": full_key, "checkpoint": c, "teachers": args.teachers,
                                        "digest": digests.get(c), "full_digest": digests.get(full_key)},
                               data=data))
     results = run_tasks(tasks, out, **runner_options(args))

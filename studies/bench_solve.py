@@ -8,7 +8,9 @@ In one process with the learned start loaded (one untimed warm-up solve first), 
 city named, imported fresh so that nothing about it is cached) is solved by ``arm2air`` (timed as a whole) and by the cold certified ``micp`` (scip). Prints,
 per split and overall: median and 90th-percentile ``arm2air`` time, the speed-up over
 ``micp``, the share of maps within 99 % and 97 % of the certified bottleneck (where micp
-proved its optimum), the share where the topology search ran, and which candidates won.
+proved its optimum), the share where the topology search ran, which bound let the quality
+gate pass (the straight-line bound, certified; the learned estimate, uncertified; none) and
+which candidates won.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def _row(scn: ao.Scenario, time_limit: float) -> dict:
         ratio = fast.metrics.c_bot_bps / cert.metrics.c_bot_bps
     return {"t_fast": t_fast, "t_cert": t_cert, "ratio": ratio, "certified": cert.status is ao.Status.OPTIMAL,
             "feasible": fast.feasible, "topology": bool(fast.solver.get("topology_search")),
+            "gate": str((fast.solver.get("gate") or {}).get("passed_by") or "none").split(" (")[0],
             "winner": str(fast.solver.get("winner", "none")).split(" (")[0].split(" +")[0]}
 
 
@@ -49,7 +52,7 @@ def _summary(name: str, rows: list[dict]) -> str:
             f"feasible {sum(r['feasible'] for r in rows)}  certified {len(ratios)}  "
             f">=99% {sum(x >= 0.99 for x in ratios)}/{len(ratios)}  >=97% {sum(x >= 0.97 for x in ratios)}/{len(ratios)}  "
             f"worst {min(ratios, default=float('nan')):.4f}  topology {sum(r['topology'] for r in rows)}  "
-            f"winners {winners}")
+            f"gate passed by {dict(collections.Counter(r['gate'] for r in rows))}  winners {winners}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,12 +1,14 @@
 """Data-efficient target adaptation (Table "one training map per family"): Scratch vs Full
 Fine-tuning vs LoRA, each trained on three maps (one per family: uniform, grid,
 downtown), five subsets drawn by seed, judged by relay-position RMSE against the
-communication teachers of the 30 comm-holdout maps.
+teachers of the 30 comm-holdout maps.
 
-    python -m studies.fewshot [--pretrained DIR] [--out runs/fewshot] [--quick] [--workers K]
+    python -m studies.fewshot [--pretrained DIR] [--teachers pipeline] [--out runs/fewshot] [--quick] [--workers K]
 
-Every method trains on the communication teachers of its three maps (each also with
-gateway and target swapped) from its own start: random weights (Scratch), the source-pretrained
+Teachers (``--teachers``): ``pipeline`` (default; the refinement from the coarse start, about
+2 s a map, the certified optimum within 0.01 % on the test maps) or ``communication`` (the
+certified optimum of ``micp``, 10-60 s a map). Every method trains on the teachers of its
+three maps (each also with gateway and target swapped, and in its mirror image) from its own start: random weights (Scratch), the source-pretrained
 checkpoint with every parameter free (Full), or the same checkpoint with LoRA adapters
 (adapters, relay queries and head free). Without ``--pretrained`` the pretraining stage is
 trained into ``OUT/train/pretrain`` first (a tiny one, ``OUT/train/pretrain-quick``, in
@@ -55,8 +57,8 @@ def _teachers_data(teachers) -> list[dict]:
     return [{"scenario": ao.scenario_to_dict(t.scenario), "relays": np.asarray(t.relays).tolist()} for t in teachers]
 
 
-def _teachers_of(data: list[dict]) -> list:
-    return [al.Teacher(ao.scenario_from_dict(d["scenario"]), np.asarray(d["relays"], dtype=float), "communication", {})
+def _teachers_of(data: list[dict], kind: str) -> list:
+    return [al.Teacher(ao.scenario_from_dict(d["scenario"]), np.asarray(d["relays"], dtype=float), kind, {})
             for d in data]
 
 
@@ -66,8 +68,10 @@ def fewshot_task(task: dict) -> dict:
     opts, data = task["options"], task["data"]
     subset = int(task["seed"])
     library = load_source_library()
-    eval_samples = teacher_samples(_teachers_of(data["eval"]), library, rng=np.random.default_rng(12345), swap=False)
-    samples = teacher_samples(_teachers_of(data["train"]), library, rng=np.random.default_rng(subset))
+    kind = opts.get("teachers", "communication")
+    eval_samples = teacher_samples(_teachers_of(data["eval"], kind), library, rng=np.random.default_rng(12345),
+                                   swap=False, mirror=False)
+    samples = teacher_samples(_teachers_of(data["train"], kind), library, rng=np.random.default_rng(subset))
     epochs = int(opts["epochs"])
     settings = TrainSettings(epochs=epochs, batch_size=len(samples), lr=float(opts["lr"]),
                              warmup_steps=max(1, epochs // 10), seed=subset, threads=1)
@@ -105,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="source-pretrained checkpoint folder (default: trained into OUT/train/pretrain if missing)")
     p.add_argument("--out", type=Path, default=Path("runs/fewshot"))
     p.add_argument("--subsets", type=int, default=5)
+    p.add_argument("--teachers", choices=["pipeline", "communication"], default="pipeline",
+                   help="teachers of training and judging (see the module docstring)")
     p.add_argument("--epochs", type=int, default=40, help="epochs (one full batch each)")
     p.add_argument("--pool", type=int, default=90, help="draw the subsets from the first K train maps")
     p.add_argument("--eval-maps", type=int, default=30, help="comm-holdout maps to judge on")
@@ -123,14 +129,14 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"error: {err}") from None
     write_run_info(out, "fewshot", {**vars(args), "out": str(out), "pretrained": str(pretrained)})
     # maps without a verified communication teacher cannot be drawn
-    pool_teachers = build_teachers(ao.split_scenarios("train")[: args.pool], "communication", workers=teacher_workers)
+    pool_teachers = build_teachers(ao.split_scenarios("train")[: args.pool], args.teachers, workers=teacher_workers)
     by_map = {(t.scenario.provenance.family, t.scenario.provenance.seed): t for t in pool_teachers}
     pool = [t.scenario for t in pool_teachers]
     for fam in FAMILIES:
         if not any(s.provenance.family == fam for s in pool):
             raise SystemExit(f"error: --pool: the first {args.pool} train maps hold no {fam} map with a teacher")
     holdout = ao.split_scenarios("comm-holdout")[: args.eval_maps]
-    eval_data = _teachers_data(build_teachers(holdout, "communication", workers=teacher_workers))
+    eval_data = _teachers_data(build_teachers(holdout, args.teachers, workers=teacher_workers))
     digest = checkpoint_digest(pretrained)
     tasks = []
     for subset in range(args.subsets):
@@ -141,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
             init = None if stage == "scratch" else str(Path(pretrained).resolve())   # workers may run elsewhere
             tasks.append(Task("fewshot", names, method, "studies.fewshot:fewshot_task", seed=subset,
                               options={"stage": stage, "lr": lr, "epochs": args.epochs, "init": init,
-                                       "init_digest": None if init is None else digest},
+                                       "teachers": args.teachers, "init_digest": None if init is None else digest},
                               data={"train": train, "eval": eval_data}))
     results = run_tasks(tasks, out, **runner_options(args))
     rows, failed = [], []

@@ -1,16 +1,26 @@
 """Select the refinement pipeline's quality criterion on the validation split.
 
     python -m studies.tune_refine [--split val] [--maps 0] [--slacks 0,0.01,0.03,0.05]
-                                  [--out runs/tune_refine]
+                                  [--learned-slacks 0,0.01,0.02,0.03] [--out runs/tune_refine]
 
-The paper fixes every quality criterion on the validation split. Here the criterion is
-``RefineOptions.quality_slack``: the topology search runs when the longest hop exceeds the
-straight-line bound by more than that fraction. Each map is solved once by the certified
-``micp`` (SCIP) and then by ``arm2air`` from the coarse grid chain under every slack; the
-chosen slack is the fastest (median time) whose bottleneck stays within 1 % of the
-certified optimum on at least ``--quota`` of the maps. Every solve is a task of the study
-runner (rows in ``rows.jsonl`` as they end; a rerun resumes; ``--workers``, ``--executor``);
-times leave out the map's corridors and the worker's start costs, alike for every slack.
+The paper fixes every quality criterion on the validation split. Here there are two:
+
+- ``RefineOptions.quality_slack``: the topology search is skipped when the longest hop is
+  within that fraction of the straight-line bound (certified). Tuned with ``arm2air`` from
+  the coarse grid chain (no estimate), every slack of ``--slacks``.
+- ``RefineOptions.learned_slack``: or within that fraction of the learned start's estimate
+  of the optimum (uncertified). Tuned with ``arm2air`` from the shipped learned start, every
+  slack of ``--learned-slacks`` (``off``: the estimate not trusted), ``quality_slack`` at
+  its default.
+
+Each map is solved once by the certified ``micp`` (SCIP), or, with ``--reference pipeline``,
+taken from the cached pipeline teachers of ``arm2air_learn``. For each criterion the chosen
+slack is the fastest (median time) whose bottleneck stays within 1 % of the certified
+optimum on at least ``--quota`` of the maps and within 3 % on every map; where none does,
+the fastest of the most accurate (largest share within 1 %, then smallest worst gap). Every
+solve is a task of the study runner (rows in ``rows.jsonl`` as they end; a rerun resumes;
+``--workers``, ``--executor``); times leave out the map's corridors and the worker's start
+costs, alike for every slack.
 Writes ``results.csv``, ``summary.csv`` and ``run.json``.
 """
 
@@ -29,7 +39,7 @@ from ._tasks import refine_options_to_dict
 
 __all__ = ["FIELDS", "main"]
 
-FIELDS = ["map", "family", "seed", "slack", "feasible", "time_s", "gap_pct"]
+FIELDS = ["map", "family", "seed", "criterion", "slack", "feasible", "topology_search", "time_s", "gap_pct"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,18 +47,29 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", choices=sorted(ao.SPLITS), default="val")
     p.add_argument("--maps", type=int, default=0, help="first K maps (default: all)")
     p.add_argument("--slacks", default="0,0.01,0.03,0.05", help="comma-separated quality slacks")
+    p.add_argument("--learned-slacks", default="off,0,0.01,0.02,0.03",
+                   help="comma-separated learned slacks, 'off' for none ('' to skip the learned start)")
     p.add_argument("--quota", type=float, default=0.95, help="share of maps within 1 %% (default %(default)s)")
+    p.add_argument("--reference", choices=["micp", "pipeline"], default="micp",
+                   help="the optimum each gap is taken to: the certified micp (SCIP), or the pipeline teacher "
+                        "of arm2air_learn (the refinement from the coarse start, cached; the certified optimum "
+                        "within 0.01 %% on the test maps)")
     p.add_argument("--time-limit", type=float, default=60.0)
     p.add_argument("--out", type=Path, default=Path("runs/tune_refine"))
     add_runner_arguments(p)
     args = p.parse_args(argv)
     slacks = parse_numbers(args.slacks, "--slacks")
+    learned = [s.strip() for s in args.learned_slacks.split(",") if s.strip()]
+    learned = [None if s == "off" else s for s in learned]
+    learned = [None if s is None else parse_numbers(s, "--learned-slacks")[0] for s in learned]
     logging.getLogger("drake").setLevel(logging.WARNING)
 
     specs = ao.split_specs(args.split)
     specs = specs[: args.maps] if args.maps else specs
     write_run_info(args.out, "tune_refine", {"split": args.split, "maps": len(specs), "slacks": slacks,
-                                             "quota": args.quota, "time_limit_s": args.time_limit})
+                                             "learned_slacks": learned, "quota": args.quota,
+                                             "reference": args.reference,
+                                             "time_limit_s": args.time_limit})
     maps = {f"{args.split}/{i:03d}": ao.generate_city(family, seed, split=args.split)
             for i, (family, seed) in enumerate(specs)}
     budget = args.time_limit + max(60.0, args.time_limit)
@@ -56,53 +77,83 @@ def main(argv: list[str] | None = None) -> int:
     tasks = []
     for name, scn in maps.items():
         data = {"scenario": ao.scenario_to_dict(scn)}
-        tasks.append(Task("tune_refine", name, "certified", "studies._tasks:solve_task", data=data, budget_s=budget,
-                          options=base | {"method": "micp", "backend": "scip", "refine": refine_options_to_dict()}))
+        if args.reference == "micp":
+            tasks.append(Task("tune_refine", name, "certified", "studies._tasks:solve_task", data=data,
+                              budget_s=budget,
+                              options=base | {"method": "micp", "backend": "scip", "refine": refine_options_to_dict()}))
         for slack in slacks:
-            refine = refine_options_to_dict(ao.RefineOptions(quality_slack=slack))
-            tasks.append(Task("tune_refine", name, f"slack {slack:g}", "studies._tasks:solve_task", data=data,
+            refine = refine_options_to_dict(ao.RefineOptions(quality_slack=slack, learned_slack=None))
+            tasks.append(Task("tune_refine", name, f"quality {slack:g}", "studies._tasks:solve_task", data=data,
                               budget_s=budget, options=base | {"method": "arm2air", "start": "coarse", "refine": refine}))
+        for slack in learned:
+            refine = refine_options_to_dict(ao.RefineOptions(learned_slack=slack))
+            tasks.append(Task("tune_refine", name, f"learned {_label(slack)}", "studies._tasks:solve_task",
+                              data=data, budget_s=budget,
+                              options=base | {"method": "arm2air", "start": "learned", "refine": refine}))
     results = run_tasks(tasks, args.out, **runner_options(args))
     opt = {}
     for r in results:
         out = r["out"] or {}
         if r["method"] == "certified" and out.get("certified") and out.get("mi_longest_hop_m") is not None:
             opt[r["map"]] = float(maps[r["map"]].channel.capacity_bps(out["mi_longest_hop_m"]))
+    if args.reference == "pipeline":
+        from arm2air_learn import build_teachers
+
+        by_scn = {id(t.scenario): t for t in build_teachers(list(maps.values()), "pipeline", workers=2)}
+        opt = {name: float(by_scn[id(scn)].info["c_bot_bps"]) for name, scn in maps.items() if id(scn) in by_scn}
     rows = []
     for r in results:
         if r["method"] == "certified":
             continue
         scn, out = maps[r["map"]], r["out"] or {}
         c_bot = out["c_bot_mbps"] * 1e6 if out.get("feasible") else 0.0
+        criterion, slack = r["method"].split()
         rows.append({"map": r["map"], "family": scn.provenance.family, "seed": str(scn.provenance.seed),
-                     "slack": r["method"].split()[-1], "feasible": str(bool(out.get("feasible"))),
+                     "criterion": criterion, "slack": slack, "feasible": str(bool(out.get("feasible"))),
+                     "topology_search": str(bool(out.get("topology_search"))),
                      "time_s": f"{out['time_s'] if out.get('time_s') is not None else r['wall_s']:.4f}",
                      "gap_pct": "" if r["map"] not in opt else f"{100 * (1 - c_bot / opt[r['map']]):.4f}"})
     write_csv(args.out / "results.csv", rows, FIELDS)
 
     summary = []
-    for slack in slacks:
-        mine = [r for r in rows if r["slack"] == f"{slack:g}"]
-        gaps = [float(r["gap_pct"]) for r in mine if r["gap_pct"] != ""]
-        summary.append({
-            "slack": slack, "maps": len(mine),
-            "time_median": statistics.median(float(r["time_s"]) for r in mine) if mine else float("nan"),
-            "within": sum(g <= 1.0 for g in gaps) / len(gaps) if gaps else 0.0,
-            "gap_max": max(gaps) if gaps else float("nan"),
-        })
+    for criterion, values in (("quality", slacks), ("learned", learned)):
+        for slack in values:
+            mine = [r for r in rows if r["criterion"] == criterion and r["slack"] == _label(slack)]
+            gaps = [float(r["gap_pct"]) for r in mine if r["gap_pct"] != ""]
+            summary.append({
+                "criterion": criterion, "slack": _label(slack), "maps": len(mine),
+                "time_median": statistics.median(float(r["time_s"]) for r in mine) if mine else float("nan"),
+                "within": sum(g <= 1.0 for g in gaps) / len(gaps) if gaps else 0.0,
+                "gap_max": max(gaps) if gaps else float("nan"),
+                "topology": sum(r["topology_search"] == "True" for r in mine),
+            })
     print()
-    print(format_table(summary, [("slack", "quality slack", "g"), ("maps", "maps", ""),
+    print(format_table(summary, [("criterion", "criterion", ""), ("slack", "slack", ""), ("maps", "maps", ""),
                                  ("time_median", "median time s", ".3f"), ("within", "share within 1 %", ".3f"),
-                                 ("gap_max", "max gap %", ".3f")]))
-    ok = [s for s in summary if s["within"] >= args.quota]
-    chosen = min(ok, key=lambda s: s["time_median"]) if ok else max(summary, key=lambda s: s["within"])
-    print(f"\nchosen quality_slack = {chosen['slack']:g}"
-          + ("" if ok else f" (no slack reached the quota {args.quota:g}; the most accurate one)"))
+                                 ("gap_max", "max gap %", ".3f"), ("topology", "topology searches", "")]))
+    for criterion in ("quality", "learned"):
+        mine = [s for s in summary if s["criterion"] == criterion]
+        if not mine:
+            continue
+        ok = [s for s in mine if s["within"] >= args.quota and s["gap_max"] <= 3.0]
+        if not ok:      # the most accurate ones (share within 1 %, then the worst gap); the fastest of them
+            top = max(s["within"] for s in mine)
+            ok = [s for s in mine if s["within"] == top]
+            ok = [s for s in ok if s["gap_max"] == min(t["gap_max"] for t in ok)]
+        chosen = min(ok, key=lambda s: s["time_median"])
+        reached = chosen["within"] >= args.quota and chosen["gap_max"] <= 3.0
+        print(f"chosen {criterion}_slack = {chosen['slack']}"
+              + ("" if reached else f" (no slack reached the quota {args.quota:g} within 3 % everywhere: the fastest "
+                                    f"of the most accurate)"))
     (args.out / "summary.csv").write_text(
-        "slack,maps,time_median_s,share_within_1pct,gap_max_pct\n" + "".join(
-            f"{s['slack']:g},{s['maps']},{s['time_median']:.4f},{s['within']:.4f},{s['gap_max']:.4f}\n"
-            for s in summary), encoding="utf-8")
+        "criterion,slack,maps,time_median_s,share_within_1pct,gap_max_pct,topology_searches\n" + "".join(
+            f"{s['criterion']},{s['slack']},{s['maps']},{s['time_median']:.4f},{s['within']:.4f},"
+            f"{s['gap_max']:.4f},{s['topology']}\n" for s in summary), encoding="utf-8")
     return 0
+
+
+def _label(slack: float | None) -> str:
+    return "off" if slack is None else f"{slack:g}"
 
 
 if __name__ == "__main__":

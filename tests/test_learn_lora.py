@@ -165,7 +165,7 @@ def test_one_adaptation_step_moves_only_adapters_queries_and_head(batch):
     model.add_lora()
     trainable, total = model.adaptation_mode()
     named = dict(model.named_parameters())
-    expect = {n for n in named if "lora_" in n or n == "query_embed" or n.startswith("head.")}
+    expect = {n for n in named if "lora_" in n or n == "query_embed" or n.startswith(("head.", "score_head."))}
     assert {n for n, p in named.items() if p.requires_grad} == expect
     assert trainable == sum(named[n].numel() for n in expect) and (trainable, total) == count_parameters(model)
     before = {n: p.detach().clone() for n, p in named.items()}

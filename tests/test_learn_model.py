@@ -12,7 +12,8 @@ from arm2air_learn._features import (  # noqa: E402
     task_from_boxes, task_from_scenario, to_output, to_world,
 )
 from arm2air_learn._lora import count_parameters  # noqa: E402
-from arm2air_learn.model import TransferConfig, TransferPlatform, output_to_world, relay_loss  # noqa: E402
+from arm2air_learn.model import (TransferConfig, TransferPlatform, hypotheses_loss, output_to_world,  # noqa: E402
+                                 relay_loss)
 from conftest import wall_scenario  # noqa: E402
 
 SMALL = TransferConfig(d_model=32, heads=4, layers=2, ff_dim=64, dropout=0.0, max_relays=10, lora_rank=4,
@@ -196,7 +197,10 @@ def test_gradients_reach_every_parameter_and_the_loss_is_eq_loss():
     loss = relay_loss(pred, batch.target, batch.relay_valid)
     by_hand = np.mean([np.mean(np.sum((pred[i].detach().numpy() - teacher[i]) ** 2, axis=1)) for i in range(2)])
     assert loss.item() == pytest.approx(by_hand, rel=1e-5)
-    loss.backward()
+    # the training loss: winner-takes-all over the hypotheses, the score and the ratio heads
+    total, _ = hypotheses_loss(model.world_hypotheses(batch), batch.target, batch.relay_valid,
+                               torch.tensor([0.05, 0.0]))
+    total.backward()
     for name, p in model.named_parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
     assert model.query_embed.grad[SMALL.max_relays - 1].abs().sum() == 0  # unused query slot
@@ -208,16 +212,19 @@ def test_default_config_matches_the_paper_parameter_budget():
     d, f, n_layers, r, nq, g = c.d_model, c.ff_dim, c.layers, c.lora_rank, c.max_relays, c.scene_dim
     layer = 4 * d * d + 4 * d + 2 * d * f + f + d + 4 * d  # attention, feed-forward, two norms
     mlp = lambda n_in: n_in * d + d + d * d + d  # noqa: E731
-    head = d * d + d + 3 * d + 3
-    total = n_layers * layer + 2 * d + mlp(g) + 2 * mlp(3) + nq * d + 4 * d + (nq + 2) * d + head
+    k = c.hypotheses
+    head = d * d + d + 3 * k * d + 3 * k                    # K chains
+    score = 2 * d * (d // 2) + d // 2 + (k + 1) * (d // 2) + (k + 1)   # K logits and the ratio estimate
+    total = n_layers * layer + 2 * d + mlp(g) + 2 * mlp(3) + nq * d + 4 * d + (nq + 2) * d + head + score
     trainable, counted = count_parameters(model)
-    assert counted == trainable == total == 1_389_987
-    assert abs(total / 1.383e6 - 1) < 0.01  # the paper's 1.383 M
+    assert counted == trainable == total == 1_403_889
+    assert abs(total / 1.383e6 - 1) < 0.02  # the paper's 1.383 M; the score head adds 1 %
     model.add_lora()
     adapt, with_lora = model.adaptation_mode()
     assert with_lora - total == n_layers * 2 * r * (d + f)
-    assert adapt == n_layers * 2 * r * (d + f) + nq * d + head == 134_595
-    assert abs(adapt / 0.134e6 - 1) < 0.01  # the paper's 0.134 M
+    assert adapt == n_layers * 2 * r * (d + f) + nq * d + head + score == 148_497
+    # the paper's 0.134 M, for its single chain without a score head
+    assert abs((adapt - score - 3 * (k - 1) * (d + 1)) / 0.134e6 - 1) < 0.01
 
 
 def test_same_seed_same_weights_and_the_global_rng_is_left_alone():

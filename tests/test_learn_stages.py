@@ -58,7 +58,8 @@ def test_commft_trains_only_the_adapters_of_an_adapted_model_and_full_trains_all
     after = commft.model.state_dict()
     assert after.keys() == before.keys()                        # the adapt stage's adapters, trained on
     moved = {k for k in after if not torch.equal(after[k], before[k])}
-    assert moved and all(k.endswith(("lora_A", "lora_B")) or k.startswith(("query_embed", "head")) for k in moved)
+    assert moved and all(k.endswith(("lora_A", "lora_B")) or k.startswith(("query_embed", "head", "score_head"))
+                         for k in moved)
     assert any(k.endswith("lora_B") for k in moved)
     assert commft.trainable == adapt.trainable < commft.total
     assert (tmp_path / "commft" / "model.safetensors").is_file()

@@ -31,17 +31,18 @@ def _library(seed=0, m=8):
     return AlignedPriorStart(arms)
 
 
-def _samples(n=6, swap=True):
+def _samples(n=6, swap=True, mirror=False):
     scn = wall_scenario()
     teacher = Teacher(scn, detour_chain(scn)[1:-1], "geometric")
     lib = _library()
-    return teacher_samples([teacher] * (n // 2 if swap else n), lib, rng=np.random.default_rng(0), swap=swap)
+    return teacher_samples([teacher] * (n // 2 if swap else n), lib, rng=np.random.default_rng(0), swap=swap,
+                           mirror=mirror)
 
 
 def test_tiny_training_lowers_the_loss():
-    # Without the swapped twins: the wall map is mirror-symmetric, so a teacher and its twin
-    # have the same inputs in the task frame and mirrored targets, whose best fit is the
-    # straight line the untrained model already proposes.
+    # Without the swapped twins or mirror images: the wall map is mirror-symmetric, so a
+    # teacher and its twin have the same inputs in the task frame and mirrored targets, which
+    # one chain can only fit by the straight line (the next test gives them two hypotheses).
     samples = _samples(4, swap=False)
     s = TrainSettings(epochs=30, batch_size=4, lr=3e-3, warmup_steps=2, seed=0, threads=1)
     model = prepare_model("scratch", config=TINY, seed=0)
@@ -51,6 +52,21 @@ def test_tiny_training_lowers_the_loss():
     assert after < 0.7 * before
     assert log[-1]["train_loss"] < log[0]["train_loss"]
     assert len(log) == 30 and log[-1]["step"] == 30
+
+
+def test_two_hypotheses_take_the_two_sides_of_a_symmetric_wall():
+    # The mirror image of the wall map has the same inputs and the mirrored detour: one chain
+    # can only average them (the straight line), the best of two hypotheses fits both.
+    samples = _samples(4, swap=False, mirror=True)
+    assert {s.label.endswith("mirrored") for s in samples} == {True, False}
+    s = TrainSettings(epochs=40, batch_size=8, lr=3e-3, warmup_steps=2, seed=0, threads=1)
+    model = prepare_model("scratch", config=TransferConfig(**{**TINY.to_dict(), "hypotheses": 2}), seed=0)
+    before = float(np.mean(task_rmse(model, samples, best_of_k=True)))
+    train_model(model, samples, s, progress=False)
+    best = float(np.mean(task_rmse(model, samples, best_of_k=True)))
+    top1 = float(np.mean(task_rmse(model, samples)))
+    assert best < 0.5 * before
+    assert top1 > 2 * best             # the inputs are equal: no score can tell the sides apart
 
 
 def test_same_seed_same_weights_other_seed_other_weights():
@@ -77,7 +93,7 @@ def test_adapt_moves_only_adapters_queries_and_head(tmp_path):
     moved = {k for k in after if k in base and not torch.equal(after[k], base[k])}
     new = {k for k in after if k not in base}
     assert len(new) + len(base) == len(after)
-    assert moved and all(k.startswith(("query_embed", "head")) for k in moved), moved
+    assert moved and all(k.startswith(("query_embed", "head", "score_head")) for k in moved), moved
     assert new and all(k.endswith(("lora_A", "lora_B")) for k in new)
     assert any(k.endswith("lora_B") and after[k].abs().sum() > 0 for k in new)   # B left zero
     assert res.trainable < res.total

@@ -52,14 +52,17 @@ def test_warmstart_study_writes_its_table_and_resumes(tmp_path):
 
 
 def test_tune_refine_chooses_a_slack_and_resumes(tmp_path):
-    cmd = [sys.executable, "-m", "studies.tune_refine", "--maps", "1", "--slacks", "0,0.05", "--out", str(tmp_path)]
+    cmd = [sys.executable, "-m", "studies.tune_refine", "--maps", "1", "--slacks", "0,0.05",
+           "--learned-slacks", "off,0.02", "--out", str(tmp_path)]
     first = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr
     rows = list(csv.DictReader((tmp_path / "results.csv").open()))
-    assert {r["slack"] for r in rows} == {"0", "0.05"} and all(r["feasible"] == "True" for r in rows)
-    assert "chosen quality_slack = " in first.stdout
+    assert {(r["criterion"], r["slack"]) for r in rows} == {("quality", "0"), ("quality", "0.05"),
+                                                             ("learned", "off"), ("learned", "0.02")}
+    assert all(r["feasible"] == "True" for r in rows)
+    assert "chosen quality_slack = " in first.stdout and "chosen learned_slack = " in first.stdout
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0 and len(list(csv.DictReader((tmp_path / "results.csv").open()))) == 2
+    assert again.returncode == 0 and len(list(csv.DictReader((tmp_path / "results.csv").open()))) == 4
 
 
 def test_results_table_refuses_a_file_with_other_columns(tmp_path):

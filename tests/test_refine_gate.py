@@ -1,0 +1,100 @@
+"""The refinement's candidates and its quality gate: ranked proposals are polished in rank
+order, the gate stops at the first good chain and says which bound let it pass, and a
+learned estimate is trusted only when the options allow it."""
+
+import numpy as np
+import pytest
+
+import arm2air_opt as ao
+from conftest import wall_scenario
+
+
+class _Ranked:
+    """A start with two proposals (a far-off chain first, the certified optimum second) and
+    a fixed estimate of the optimum's longest hop."""
+
+    name = "ranked"
+
+    def __init__(self, first, second, estimate):
+        self.first, self.second, self.estimate = first, second, estimate
+
+    def propose(self, scenario):
+        return self.first
+
+    def proposals(self, scenario):
+        return ao.Proposals(np.stack([self.first, self.second]), ("far", "optimum"), self.estimate)
+
+
+@pytest.fixture(scope="module")
+def wall_optimum():
+    scn = wall_scenario()
+    res = ao.solve(scn, method="micp", time_limit=60)
+    assert res.status is ao.Status.OPTIMAL, res.message
+    return scn, res
+
+
+def _far_chain(scn):
+    """Relays pushed against the far (south) edge: feasible nowhere near the optimum."""
+    relays = ao.straight_chain(scn)[1:-1].copy()
+    relays[:, 1] = 2.0
+    return relays
+
+
+def test_a_true_estimate_lets_the_optimum_pass_without_a_topology_search(wall_optimum):
+    scn, cert = wall_optimum
+    start = _Ranked(_far_chain(scn), cert.chain[1:-1], cert.metrics.d_max_m)
+    # The prior is the optimum too, so that the movement term does not pull its polish away.
+    res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
+                   options=ao.RefineOptions(learned_slack=0.01))
+    assert res.feasible, res.message
+    assert res.solver["topology_search"] is False and "mi" not in res.solver
+    assert res.solver["gate"]["passed_by"] == "learned estimate (uncertified)"
+    assert res.solver["winner"].startswith("optimum")
+    assert res.solver["candidates_polished"] == 2          # the far chain first, then the optimum
+    assert res.metrics.d_max_m == pytest.approx(cert.metrics.d_max_m, rel=5e-3)
+    # the polish trades a little of the longest hop for delay and movement; the straight-line
+    # bound is far below the detour: only the estimate could let it pass
+    assert res.solver["gap_to_straight_line_bound"] > 0.05
+
+
+def test_an_untrusted_or_too_low_estimate_sends_the_pipeline_to_the_topology_search(wall_optimum):
+    scn, cert = wall_optimum
+    for estimate, slack in ((cert.metrics.d_max_m, None), (0.8 * cert.metrics.d_max_m, 0.0)):
+        start = _Ranked(_far_chain(scn), cert.chain[1:-1], estimate)
+        res = ao.solve(scn, warm_start=start, time_limit=60, options=ao.RefineOptions(learned_slack=slack))
+        assert res.feasible, res.message
+        assert res.solver["topology_search"] is True
+        assert res.solver["gate"]["passed_by"] is None
+        assert res.solver["gate"]["learned_estimate_m"] == pytest.approx(estimate)
+
+
+def test_a_start_without_proposals_is_one_ranked_proposal():
+    scn = wall_scenario()
+    res = ao.solve(scn, warm_start=ao.StraightLineStart(), time_limit=60)
+    assert res.feasible
+    assert res.solver["gate"]["learned_estimate_m"] is None
+
+
+@pytest.mark.parametrize("bad, match", [
+    (lambda n: ao.Proposals(np.zeros((2, n - 1, 3)), ("a", "b")), "shape"),
+    (lambda n: ao.Proposals(np.zeros((2, n, 3)), ("a",)), "one label"),
+    (lambda n: ao.Proposals(np.zeros((1, n, 3)), ("a",), -3.0), "positive"),
+    (lambda n: np.zeros((1, n, 3)), "must return a Proposals"),
+])
+def test_malformed_proposals_are_refused_with_the_reason(bad, match):
+    class Bad:
+        def propose(self, scenario):
+            return ao.straight_chain(scenario)[1:-1]
+
+        def proposals(self, scenario):
+            return bad(scenario.relays)
+
+    with pytest.raises(ao.InputError, match=match):
+        ao.solve(wall_scenario(), warm_start=Bad(), time_limit=10)
+
+
+def test_refine_options_check_the_slacks():
+    with pytest.raises(ao.InputError, match="learned_slack"):
+        ao.RefineOptions(learned_slack=2.0)
+    with pytest.raises(ao.InputError, match="quality_slack"):
+        ao.RefineOptions(quality_slack="3 %")
