@@ -121,8 +121,7 @@ class TransformerWarmStart:
         p /= p.sum()
         order = np.argsort(-logits, kind="stable")
         relays = np.stack([to_world(out.normalised[0, k].double().numpy(), feats) for k in order])
-        straight = float(np.linalg.norm(scenario.target - scenario.gateway)) / scenario.n_hops
-        estimate = straight * float(torch.exp(out.log_ratio[0].double()))
+        estimate = ao.straight_line_bound(scenario) * float(torch.exp(out.log_ratio[0].double()))
         return ao.Proposals(relays, tuple(f"hypothesis {k} (p {p[k]:.2f})" for k in order),
                             estimate if np.isfinite(estimate) and estimate > 0 else None)
 

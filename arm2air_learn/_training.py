@@ -63,6 +63,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+import arm2air_opt as ao
 from arm2air_opt import InputError
 
 from ._align import AlignedPriorStart, normalise_skeleton, resample_polyline
@@ -76,7 +77,7 @@ from .model import TransferConfig, TransferPlatform, hypotheses_loss, per_task_s
 
 __all__ = ["STAGES", "TrainSettings", "Sample", "StageResult", "source_samples", "teacher_samples",
            "train_model", "task_rmse", "prepare_model", "run_stage", "write_loss_curves",
-           "save_compact_checkpoint", "write_library", "pose_on_chord", "teacher_log_ratio"]
+           "save_compact_checkpoint", "write_library", "pose_on_chord", "teacher_log_ratio", "validate"]
 
 STAGES = ("pretrain", "adapt", "commft", "scratch", "full")
 _BOUNDS_MARGIN_M = 0.05
@@ -244,10 +245,8 @@ def teacher_samples(teachers, library: AlignedPriorStart, *, rng: np.random.Gene
 
 def teacher_log_ratio(teacher: Teacher) -> float:
     """log(longest hop of the teacher / straight-line bound |t - g| / (N+1))."""
-    scn = teacher.scenario
     hops = np.linalg.norm(np.diff(teacher.chain, axis=0), axis=1)
-    bound = float(np.linalg.norm(scn.target - scn.gateway)) / scn.n_hops
-    return float(np.log(hops.max() / bound)) if bound > 0 else float("nan")
+    return float(np.log(hops.max() / ao.straight_line_bound(teacher.scenario)))
 
 
 # ------------------------------------------------------------------------- training loop
@@ -284,50 +283,53 @@ def _lr_at(step: int, total: int, s: TrainSettings) -> float:
     return s.lr * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(frac, 1.0))))
 
 
+def _eval_batches(model: TransferPlatform, samples, batch_size: int):
+    """(part, batch) over ``samples`` in eval mode without grad; the model's mode is restored."""
+    samples = list(samples)
+    was = model.training
+    model.eval()
+    try:
+        with torch.inference_mode():
+            for k in range(0, len(samples), batch_size):
+                part = samples[k:k + batch_size]
+                yield part, collate([s.features for s in part], [s.target for s in part])
+    finally:
+        model.train(was)
+
+
+def _log_ratios(part) -> torch.Tensor:
+    return torch.tensor([s.log_ratio for s in part], dtype=torch.float32)
+
+
 def task_rmse(model: TransferPlatform, samples, *, mask_skeleton: bool = False, mask_points: bool = False,
               batch_size: int = 64, best_of_k: bool = False) -> np.ndarray:
     """(len(samples),) per-task RMSE, metres: sqrt of Eq. loss, eval mode, no grad; of the
     top-ranked hypothesis, or with ``best_of_k`` of the hypothesis nearest the teacher."""
-    samples = list(samples)
+    masks = dict(mask_skeleton=mask_skeleton, mask_points=mask_points)
     out = []
-    was = model.training
-    model.eval()
-    try:
-        with torch.inference_mode():
-            for k in range(0, len(samples), batch_size):
-                part = samples[k:k + batch_size]
-                batch = collate([s.features for s in part], [s.target for s in part])
-                masks = dict(mask_skeleton=mask_skeleton, mask_points=mask_points)
-                if best_of_k:
-                    per = per_task_sq(model.world_hypotheses(batch, **masks).normalised, batch.target,
-                                      batch.relay_valid).min(1).values
-                else:
-                    per = per_task_sq(model(batch, **masks), batch.target, batch.relay_valid)
-                out.append(per.double().sqrt().numpy())
-    finally:
-        model.train(was)
+    for _, batch in _eval_batches(model, samples, batch_size):
+        if best_of_k:
+            per = per_task_sq(model.world_hypotheses(batch, **masks).normalised, batch.target,
+                              batch.relay_valid).min(1).values
+        else:
+            per = per_task_sq(model(batch, **masks), batch.target, batch.relay_valid)
+        out.append(per.double().sqrt().numpy())
     return np.concatenate(out) if out else np.zeros(0)
 
 
-def validation_loss(model: TransferPlatform, samples, batch_size: int = 64) -> float:
-    """The training loss (winner-takes-all relays, ranking, ratio) on ``samples``, eval mode:
-    the criterion that picks the epoch to keep, as it scores every head the refinement uses."""
-    samples = list(samples)
-    total, weight = 0.0, 0
-    was = model.training
-    model.eval()
-    try:
-        with torch.inference_mode():
-            for k in range(0, len(samples), batch_size):
-                part = samples[k:k + batch_size]
-                batch = collate([s.features for s in part], [s.target for s in part])
-                ratio = torch.tensor([s.log_ratio for s in part], dtype=torch.float32)
-                loss, _ = hypotheses_loss(model.world_hypotheses(batch), batch.target, batch.relay_valid, ratio)
-                total += float(loss) * len(part)
-                weight += len(part)
-    finally:
-        model.train(was)
-    return total / max(weight, 1)
+def validate(model: TransferPlatform, samples, batch_size: int = 64) -> tuple[float, float]:
+    """One pass over ``samples``: (mean per-task RMSE of the top-ranked hypothesis, m; the
+    training loss: winner-takes-all relays, ranking, ratio). The loss picks the epoch to keep,
+    as it scores every head the refinement uses."""
+    rmse, total, weight = [], 0.0, 0
+    for part, batch in _eval_batches(model, samples, batch_size):
+        out = model.world_hypotheses(batch)
+        top = out.normalised[torch.arange(len(part)), out.logits.argmax(1)]       # (B, Nb, 3), as forward()
+        rmse.append(per_task_sq(top, batch.target, batch.relay_valid).double().sqrt().numpy())
+        loss, _ = hypotheses_loss(out, batch.target, batch.relay_valid, _log_ratios(part))
+        total += float(loss) * len(part)
+        weight += len(part)
+    return float(np.mean(np.concatenate(rmse))), total / max(weight, 1)
 
 
 def train_model(model: TransferPlatform, samples, settings: TrainSettings, *, val=None, progress: bool = True,
@@ -365,10 +367,10 @@ def train_model(model: TransferPlatform, samples, settings: TrainSettings, *, va
                     break
                 part = [samples[j] for j in order[k:k + s.batch_size]]
                 batch = collate([p.features for p in part], [p.target for p in part])
-                ratio = torch.tensor([p.log_ratio for p in part], dtype=torch.float32)
                 for group in opt.param_groups:
                     group["lr"] = _lr_at(step, total, s)
-                loss, parts = hypotheses_loss(model.world_hypotheses(batch), batch.target, batch.relay_valid, ratio)
+                loss, parts = hypotheses_loss(model.world_hypotheses(batch), batch.target, batch.relay_valid,
+                                              _log_ratios(part))
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, s.grad_clip)
@@ -380,8 +382,7 @@ def train_model(model: TransferPlatform, samples, settings: TrainSettings, *, va
                           f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
             if not losses:
                 break
-            val_rmse = float(np.mean(task_rmse(model, val))) if val else float("nan")
-            val_loss = validation_loss(model, val) if val else float("nan")
+            val_rmse, val_loss = validate(model, val) if val else (float("nan"), float("nan"))
             row = {"epoch": epoch, "step": step, "train_loss": float(np.mean(losses)),
                    "train_rmse": float(np.sqrt(np.mean(losses))), "val_rmse": val_rmse,
                    "lr": _lr_at(max(step - 1, 0), total, s), "elapsed_s": time.perf_counter() - t0,

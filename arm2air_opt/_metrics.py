@@ -19,7 +19,7 @@ from ._geometry import LOS_TOL_M, segments_blocked
 from ._scenario import MAX_LENGTH_M, Scenario
 from ._validate import dataclass_eq, numeric_leaves
 
-__all__ = ["Metrics", "MetricsBatch", "evaluate", "evaluate_many", "as_chain", "straight_chain",
+__all__ = ["Metrics", "MetricsBatch", "evaluate", "evaluate_many", "as_chain", "straight_chain", "straight_line_bound",
            "LENGTH_TOL_M", "RATE_RTOL"]
 
 LENGTH_TOL_M = 1e-6
@@ -43,6 +43,12 @@ def as_chain(scenario: Scenario, points) -> np.ndarray:
     if pts.shape != (n + 2, 3):
         raise ChainError("chain", pts.shape, f"must have shape ({n + 2}, 3) or ({n}, 3) for N={n}")
     return pts
+
+
+def straight_line_bound(scenario: Scenario) -> float:
+    """|t - g| / (N+1) metres: no chain's longest hop is shorter (valid for every chain, and
+    tight only when the straight line is nearly free)."""
+    return float(np.linalg.norm(scenario.target - scenario.gateway)) / scenario.n_hops
 
 
 def straight_chain(scenario: Scenario) -> np.ndarray:

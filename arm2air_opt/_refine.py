@@ -40,7 +40,7 @@ from ._mi_backends import BACKENDS, EXACT_BACKENDS
 from ._result import Result, Status
 from ._scenario import Scenario
 from ._validate import check_time_limit
-from ._metrics import as_chain
+from ._metrics import as_chain, straight_line_bound
 from ._warmstart import ChainStart, Proposals, WarmStart
 
 __all__ = ["solve"]
@@ -141,12 +141,6 @@ def _candidates(scn: Scenario, proposals: Proposals, prior: np.ndarray, n_latera
         yield f"lateral {amount:+.1f} m", warm + amount * profile
 
 
-def _straight_line_bound(scn: Scenario) -> float:
-    """|t - g| / (N+1): no chain's longest hop is shorter (valid, and tight only when the
-    straight line is nearly free)."""
-    return float(np.linalg.norm(scn.target - scn.gateway)) / scn.n_hops
-
-
 @dataclass(frozen=True)
 class _Gate:
     """When a chain is good enough to skip the topology search."""
@@ -186,7 +180,7 @@ def arm2air(ctx: SolveContext) -> Result:
     proposals = ctx.warm_proposals()
     warm = proposals.relays[0]
     prior = ctx.prior_relays if ctx.prior_relays is not None else warm
-    gate = _Gate(_straight_line_bound(ctx.scenario), proposals.longest_hop_estimate_m, opts.quality_slack,
+    gate = _Gate(straight_line_bound(ctx.scenario), proposals.longest_hop_estimate_m, opts.quality_slack,
                  opts.learned_slack)
     best = None
     tried = repaired = 0

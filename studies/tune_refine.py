@@ -59,9 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     add_runner_arguments(p)
     args = p.parse_args(argv)
     slacks = parse_numbers(args.slacks, "--slacks")
-    learned = [s.strip() for s in args.learned_slacks.split(",") if s.strip()]
-    learned = [None if s == "off" else s for s in learned]
-    learned = [None if s is None else parse_numbers(s, "--learned-slacks")[0] for s in learned]
+    learned = [None if s.strip() == "off" else parse_numbers(s, "--learned-slacks")[0]
+               for s in args.learned_slacks.split(",") if s.strip()]
     logging.getLogger("drake").setLevel(logging.WARNING)
 
     specs = ao.split_specs(args.split)

@@ -10,14 +10,15 @@ torch = pytest.importorskip("torch")
 
 import arm2air_opt as ao  # noqa: E402
 from arm2air_learn._align import AlignedPriorStart, normalise_skeleton  # noqa: E402
-from arm2air_learn._features import features_from_scenario  # noqa: E402
+from arm2air_learn._features import collate, features_from_scenario  # noqa: E402
 from arm2air_learn._teachers import (  # noqa: E402
     Teacher, TeacherSettings, build_teachers, swap_endpoints, swapped_teacher, teacher_key,
 )
 from arm2air_learn._training import (  # noqa: E402
     Sample, TrainSettings, pose_on_chord, prepare_model, run_stage, task_rmse, teacher_samples, train_model,
+    validate,
 )
-from arm2air_learn.model import TransferConfig  # noqa: E402
+from arm2air_learn.model import TransferConfig, hypotheses_loss  # noqa: E402
 from conftest import detour_chain, wall_scenario  # noqa: E402
 
 TINY = TransferConfig(d_model=16, heads=2, layers=1, ff_dim=32, dropout=0.0, max_relays=8, lora_rank=2,
@@ -67,6 +68,18 @@ def test_two_hypotheses_take_the_two_sides_of_a_symmetric_wall():
     top1 = float(np.mean(task_rmse(model, samples)))
     assert best < 0.5 * before
     assert top1 > 2 * best             # the inputs are equal: no score can tell the sides apart
+
+
+def test_one_validation_pass_gives_the_top1_rmse_and_the_training_loss():
+    samples = _samples(4, swap=False, mirror=True)
+    model = prepare_model("scratch", config=TransferConfig(**{**TINY.to_dict(), "hypotheses": 2}), seed=1)
+    rmse, loss = validate(model, samples, batch_size=3)          # batches that split the set
+    assert rmse == pytest.approx(float(np.mean(task_rmse(model, samples))), rel=1e-6)
+    batch = collate([s.features for s in samples], [s.target for s in samples])
+    ratio = torch.tensor([s.log_ratio for s in samples], dtype=torch.float32)
+    with torch.no_grad():
+        whole, _ = hypotheses_loss(model.eval().world_hypotheses(batch), batch.target, batch.relay_valid, ratio)
+    assert loss == pytest.approx(float(whole), rel=1e-5)
 
 
 def test_same_seed_same_weights_other_seed_other_weights():
