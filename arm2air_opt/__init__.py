@@ -33,6 +33,7 @@ from ._methods import METHOD_ENTRY_POINT_GROUP, MethodSpec, get_method, methods,
 from ._refine import solve
 from ._warmstart import (ENTRY_POINT_GROUP, ChainStart, CoarseChainStart, Proposals, StraightLineStart, WarmStart,
                          default_warm_start)
+from ._detour_bound import detour_bound
 from ._metrics import (LENGTH_TOL_M, RATE_RTOL, Metrics, MetricsBatch, as_chain, evaluate, evaluate_many, straight_chain,
                        straight_line_bound)
 from ._result import Result, Status
@@ -59,7 +60,7 @@ __all__ = [
     # verification, chains and results
     "LENGTH_TOL_M", "LOS_TOL_M", "MAX_PATHLOSS_EXPONENT", "MIN_MODEL_DISTANCE_M", "fresnel_radius_m", "RATE_RTOL", "Metrics", "MetricsBatch",
     "Result", "Status", "as_chain", "coarse_chain", "evaluate", "evaluate_many", "segments_blocked",
-    "straight_chain", "straight_line_bound",
+    "straight_chain", "straight_line_bound", "detour_bound",
     # what path planners share
     "FreeGrid", "PlannerValidity", "grid_route_chain", "line_of_sight_hops", "path_to_chain", "resample_path", "spread_hops",
     # free-space corridors and the mixed-integer corridor model

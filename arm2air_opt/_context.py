@@ -41,13 +41,17 @@ class RefineOptions:
     corridor_method: str = "auto"          # "boxes", "iris" or "auto"
     weights: NLPWeights = field(default_factory=NLPWeights)
     lateral_samples: int = 4               # geometrically diverse candidates
-    # Topology search when D > (1 + slack) * D_lb; selected on the validation split by
-    # `python -m studies.tune_refine` (the fastest slack keeping 95 % of maps within 1 %).
-    quality_slack: float = 0.03
-    # Or when D <= (1 + learned_slack) * the warm start's estimate of the optimum's longest
-    # hop (an uncertified gate; None: never trust an estimate). Selected on the validation split
+    # The topology search is skipped when the bottleneck capacity is at least (1 - slack) times
+    # the capacity at a certified lower bound on the longest hop (so at least that share of the
+    # optimum's); selected on the validation split by `python -m studies.tune_refine`.
+    quality_slack: float = 0.02
+    # Or at least (1 - learned_slack) times the capacity at the warm start's estimate of the
+    # optimum's longest hop (uncertified; None: never trust an estimate). Selected on the validation split
     # by `python -m studies.tune_refine --reference pipeline` with the shipped learned start.
     learned_slack: float | None = 0.0
+    # Whether the gate may use the detour bound besides the straight-line bound (both are
+    # certified; the detour bound costs a few ms, once, when a chain misses the other).
+    detour_bound: bool = True
     # Topology search: (chain-index window, overlap-graph rings) of each restriction tried.
     topology_steps: tuple[tuple[int, int], ...] = ((1, 0), (1, 1))
     topology_backend: str = "highs"
@@ -58,6 +62,8 @@ class RefineOptions:
     def __post_init__(self) -> None:
         if self.topology_backend not in BACKENDS:
             raise InputError("topology_backend", self.topology_backend, f"must be one of {list(BACKENDS)}")
+        if not isinstance(self.detour_bound, bool):
+            raise InputError("detour_bound", self.detour_bound, "must be True or False")
         if not isinstance(self.weights, NLPWeights):
             raise InputError("weights", self.weights, "must be an NLPWeights")
         for name in ("quality_slack", "learned_slack"):

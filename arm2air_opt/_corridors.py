@@ -21,8 +21,9 @@ Two decompositions:
 - ``"iris"`` (any convex parts): Drake's IRIS grown from greedy seeds until a measured
   coverage target is met. Regions are free by IRIS's separating planes; coverage is partial.
 
-Coverage is always measured, never assumed: the fraction of a fixed-seed uniform sample of
-free points that lies in the union of the regions.
+Coverage is the fraction of a fixed-seed uniform sample of free points that lies in the union
+of the regions, measured for IRIS and for a capped box set; the full box decomposition covers
+every free cell by construction (coverage 1, which the tests measure).
 """
 
 from __future__ import annotations
@@ -234,14 +235,17 @@ def free_space_corridors(scn: Scenario, *, method: str = "auto", margin_m: float
     if cacheable and key in per_scn:
         return per_scn[key]
     t0 = time.perf_counter()
-    sample = coverage_sample(scn, margin)
     if method == "boxes":
         d_lo, d_hi = _domain(scn)
         lo, hi = _free_boxes(d_lo, d_hi, *_inflated_boxes(scn, margin, d_lo, d_hi), deadline)
-        if max_regions is not None:
+        # Every maximal box kept covers every free cell (tests measure it): coverage 1 without
+        # the sample, which would cost half the build; a capped set is measured.
+        capped = max_regions is not None and len(lo) > max_regions
+        if capped:
             lo, hi = lo[:max_regions], hi[:max_regions]
-        out = _boxes_corridors(lo, hi, margin, sample, t0)
+        out = _boxes_corridors(lo, hi, margin, coverage_sample(scn, margin) if capped else _EXACT, t0)
     else:
+        sample = coverage_sample(scn, margin)
         rng = np.random.default_rng(COVERAGE_SEED + 1) if rng is None else rng
         cap = _IRIS_MAX_REGIONS if max_regions is None else int(max_regions)
         regions = _iris_regions(scn, margin, cap, float(coverage_target), rng, sample, deadline)
@@ -333,13 +337,16 @@ def _points(points, field: str) -> np.ndarray:
 # ------------------------------------------------------------------ Corridors from region lists
 
 
+_EXACT = object()       # the sample argument of a box set known to cover all free space
+
+
 def _boxes_corridors(lo, hi, margin, sample, t0) -> Corridors:
     eye = np.eye(3)
     a = np.broadcast_to(np.vstack([eye, -eye]), (len(lo), 6, 3)).copy()
     b = np.hstack([hi, -lo])
     # closed intervals overlap on every axis <=> the boxes share a point
     adj = np.all((lo[:, None] <= hi[None] + _CONTAIN_TOL) & (lo[None] <= hi[:, None] + _CONTAIN_TOL), axis=2)
-    coverage = _covered_fraction(a, b, lo, hi, sample)
+    coverage = 1.0 if sample is _EXACT else _covered_fraction(a, b, lo, hi, sample)
     return Corridors(a, b, adj, "boxes", margin, lo, hi, coverage, time.perf_counter() - t0)
 
 

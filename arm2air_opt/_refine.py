@@ -7,9 +7,11 @@ Methods (by name):
   of the two, the coarse grid route and laterally displaced samples; each candidate's hops are assigned the free
   regions that already hold them (or, where a hop lies in none, the region it violates
   least) and polished by the NLP; hard constraints decide before the objective. The quality
-  gate stops at the first chain good enough: its longest hop within ``quality_slack`` of
-  the straight-line lower bound (certified), or within ``learned_slack`` of the warm
-  start's own estimate of the optimum (learned, uncertified; ``solver["gate"]`` says which).
+  gate stops at the first chain good enough: its bottleneck capacity within ``quality_slack``
+  of the capacity at a certified lower bound on the longest hop (the straight-line bound, or
+  the detour bound around buildings too tall to overfly, see ``_detour_bound``), or within
+  ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
+  uncertified; ``solver["gate"]`` says which).
   When no candidate passes, a topology search solves the corridor model restricted to regions near the chain, the
   prior and the coarse grid route (the chain's own regions, then one ring of neighbours),
   then endpoint adjustment re-assigns each hop to
@@ -25,7 +27,8 @@ reported feasible.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -33,6 +36,7 @@ from ._coarse import coarse_chain
 from ._context import Candidate, RefineOptions, SolveContext, better
 from ._corridor_model import infer_assignment, nearest_assignment
 from ._corridors import Corridors
+from ._detour_bound import detour_bound
 from ._errors import DeadlineExceeded, InputError, within
 from ._methods import get_method, register_method
 from ._isolate import prestart
@@ -141,33 +145,58 @@ def _candidates(scn: Scenario, proposals: Proposals, prior: np.ndarray, n_latera
         yield f"lateral {amount:+.1f} m", warm + amount * profile
 
 
-@dataclass(frozen=True)
 class _Gate:
-    """When a chain is good enough to skip the topology search."""
+    """When a chain is good enough to skip the topology search: its bottleneck capacity within
+    ``slack`` of the capacity at a certified lower bound on the optimum's longest hop (the
+    straight-line bound, then the detour bound, computed once when first needed), or within
+    ``learned_slack`` of the capacity at the warm start's estimate of the optimum (learned,
+    uncertified; ``None``: never trusted). A certified pass therefore guarantees a bottleneck
+    of at least ``1 - slack`` of the optimum's."""
 
-    straight_line_m: float              # certified lower bound on the longest hop
-    estimate_m: float | None            # the warm start's estimate of the optimum (learned)
-    slack: float
-    learned_slack: float | None         # None: the estimate is not trusted
+    def __init__(self, scenario: Scenario, estimate_m: float | None, slack: float, learned_slack: float | None,
+                 detour: Callable[[float], float] | None):
+        self.straight_line_m = straight_line_bound(scenario)
+        self.estimate_m = estimate_m
+        self.slack = slack
+        self.learned_slack = learned_slack
+        self._capacity = scenario.channel.capacity_bps
+        self._detour = detour           # reference longest hop -> bound; None: not used
+        self.detour_m: float | None = None
+
+    @property
+    def certified_m(self) -> float:
+        return max(self.straight_line_m, self.detour_m or 0.0)
+
+    def _within(self, d: float, bound_m: float, slack: float) -> bool:
+        return float(self._capacity(d)) >= (1 - slack) * float(self._capacity(bound_m))
 
     def passed_by(self, cand: Candidate | None) -> str | None:
         if cand is None or not cand.feasible:
             return None
         d = cand.metrics.d_max_m
-        if d <= (1 + self.slack) * self.straight_line_m:
+        if self._within(d, self.straight_line_m, self.slack):
             return "straight-line bound (certified)"
+        if self._detour is not None and self.detour_m is None:
+            # valid for the optimum because d is a verified chain's longest hop
+            self.detour_m = self._detour(d)
+        if self.detour_m is not None and self._within(d, self.detour_m, self.slack):
+            return "detour bound (certified)"
         if self.estimate_m is not None and self.learned_slack is not None \
-                and d <= (1 + self.learned_slack) * max(self.estimate_m, self.straight_line_m):
+                and self._within(d, max(self.estimate_m, self.certified_m), self.learned_slack):
             return "learned estimate (uncertified)"
         return None
 
     def record(self, solver: dict, best: Candidate | None) -> None:
-        solver["bound_m"] = {"straight_line": self.straight_line_m}
+        solver["bound_m"] = {"straight_line": self.straight_line_m, "detour": self.detour_m}
         feasible = best is not None and best.feasible
-        solver["gap_to_straight_line_bound"] = best.metrics.d_max_m / self.straight_line_m - 1.0 if feasible else None
+        d = best.metrics.d_max_m if feasible else None
+        solver["gap_to_straight_line_bound"] = d / self.straight_line_m - 1.0 if feasible else None
+        solver["gap_to_certified_bound"] = d / self.certified_m - 1.0 if feasible else None
+        # the bottleneck is at least this share of the optimum's (certified)
+        solver["certified_capacity_share"] = (float(self._capacity(d) / self._capacity(self.certified_m))
+                                              if feasible else None)
         solver["gate"] = {"passed_by": self.passed_by(best), "learned_estimate_m": self.estimate_m,
-                          "gap_to_learned_estimate": (best.metrics.d_max_m / self.estimate_m - 1.0
-                                                      if feasible and self.estimate_m else None)}
+                          "gap_to_learned_estimate": d / self.estimate_m - 1.0 if feasible and self.estimate_m else None}
 
 
 def arm2air(ctx: SolveContext) -> Result:
@@ -180,8 +209,13 @@ def arm2air(ctx: SolveContext) -> Result:
     proposals = ctx.warm_proposals()
     warm = proposals.relays[0]
     prior = ctx.prior_relays if ctx.prior_relays is not None else warm
-    gate = _Gate(straight_line_bound(ctx.scenario), proposals.longest_hop_estimate_m, opts.quality_slack,
-                 opts.learned_slack)
+
+    def detour(reference_m: float) -> float:
+        with ctx.timed("detour_bound"):
+            return detour_bound(ctx.scenario, reference_m)
+
+    gate = _Gate(ctx.scenario, proposals.longest_hop_estimate_m, opts.quality_slack, opts.learned_slack,
+                 detour if opts.detour_bound else None)
     best = None
     tried = repaired = 0
     routed: list = []

@@ -5,11 +5,13 @@
 
 The paper fixes every quality criterion on the validation split. Here there are two:
 
-- ``RefineOptions.quality_slack``: the topology search is skipped when the longest hop is
-  within that fraction of the straight-line bound (certified). Tuned with ``arm2air`` from
-  the coarse grid chain (no estimate), every slack of ``--slacks``.
-- ``RefineOptions.learned_slack``: or within that fraction of the learned start's estimate
-  of the optimum (uncertified). Tuned with ``arm2air`` from the shipped learned start, every
+- ``RefineOptions.quality_slack``: the topology search is skipped when the bottleneck is
+  within that fraction of the capacity at a certified lower bound on the longest hop (the
+  straight-line or the detour bound). Tuned with ``arm2air`` from the shipped learned start
+  with its estimate not trusted (``--quality-start coarse``: from the coarse grid chain),
+  every slack of ``--slacks``.
+- ``RefineOptions.learned_slack``: or within that fraction of the capacity at the learned
+  start's estimate of the optimum (uncertified). Tuned with ``arm2air`` from the shipped learned start, every
   slack of ``--learned-slacks`` (``off``: the estimate not trusted), ``quality_slack`` at
   its default.
 
@@ -54,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="the optimum each gap is taken to: the certified micp (SCIP), or the pipeline teacher "
                         "of arm2air_learn (the refinement from the coarse start, cached; the certified optimum "
                         "within 0.01 %% on the test maps)")
+    p.add_argument("--quality-start", choices=["learned", "coarse"], default="learned",
+                   help="the start the quality slack is tuned from (default: the shipped learned start, with "
+                        "its estimate not trusted; the coarse chain rarely comes near a bound)")
     p.add_argument("--time-limit", type=float, default=60.0)
     p.add_argument("--out", type=Path, default=Path("runs/tune_refine"))
     add_runner_arguments(p)
@@ -83,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         for slack in slacks:
             refine = refine_options_to_dict(ao.RefineOptions(quality_slack=slack, learned_slack=None))
             tasks.append(Task("tune_refine", name, f"quality {slack:g}", "studies._tasks:solve_task", data=data,
-                              budget_s=budget, options=base | {"method": "arm2air", "start": "coarse", "refine": refine}))
+                              budget_s=budget, options=base | {"method": "arm2air", "start": args.quality_start,
+                                                               "refine": refine}))
         for slack in learned:
             refine = refine_options_to_dict(ao.RefineOptions(learned_slack=slack))
             tasks.append(Task("tune_refine", name, f"learned {_label(slack)}", "studies._tasks:solve_task",

@@ -83,6 +83,8 @@ def test_box_regions_are_free_inside_the_domain_and_cover_everything(box_maps):
         # an independent sample of free points (other seed) is covered entirely
         free = coverage_sample(scn, MARGIN, n=5000, seed=99)
         assert len(free) > 1000 and corr.contains(free).any(axis=1).all()
+        # so is the fixed-seed sample that defines coverage, which the build no longer draws
+        assert corr.contains(coverage_sample(scn, MARGIN)).any(axis=1).all()
 
 
 def test_box_regions_are_maximal_distinct_and_none_contains_another(box_maps):

@@ -44,8 +44,9 @@ def test_a_true_estimate_lets_the_optimum_pass_without_a_topology_search(wall_op
     scn, cert = wall_optimum
     start = _Ranked(_far_chain(scn), cert.chain[1:-1], cert.metrics.d_max_m)
     # The prior is the optimum too, so that the movement term does not pull its polish away.
+    # Without the detour bound, which would certify the optimum round this wall by itself.
     res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
-                   options=ao.RefineOptions(learned_slack=0.01))
+                   options=ao.RefineOptions(learned_slack=0.01, detour_bound=False))
     assert res.feasible, res.message
     assert res.solver["topology_search"] is False and "mi" not in res.solver
     assert res.solver["gate"]["passed_by"] == "learned estimate (uncertified)"
@@ -61,11 +62,27 @@ def test_an_untrusted_or_too_low_estimate_sends_the_pipeline_to_the_topology_sea
     scn, cert = wall_optimum
     for estimate, slack in ((cert.metrics.d_max_m, None), (0.8 * cert.metrics.d_max_m, 0.0)):
         start = _Ranked(_far_chain(scn), cert.chain[1:-1], estimate)
-        res = ao.solve(scn, warm_start=start, time_limit=60, options=ao.RefineOptions(learned_slack=slack))
+        res = ao.solve(scn, warm_start=start, time_limit=60,
+                       options=ao.RefineOptions(learned_slack=slack, detour_bound=False))
         assert res.feasible, res.message
         assert res.solver["topology_search"] is True
         assert res.solver["gate"]["passed_by"] is None
         assert res.solver["gate"]["learned_estimate_m"] == pytest.approx(estimate)
+
+
+def test_the_detour_bound_certifies_the_optimum_round_a_tall_wall(wall_optimum):
+    scn, cert = wall_optimum
+    start = _Ranked(_far_chain(scn), cert.chain[1:-1], None)
+    res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
+                   options=ao.RefineOptions(learned_slack=None))
+    assert res.feasible, res.message
+    assert res.solver["topology_search"] is False
+    assert res.solver["gate"]["passed_by"] == "detour bound (certified)"
+    detour = res.solver["bound_m"]["detour"]
+    assert detour == pytest.approx(ao.detour_bound(scn, res.solver["bound_m"]["detour"] * 1.2), rel=1e-9)
+    assert ao.straight_line_bound(scn) < detour <= cert.metrics.d_max_m
+    assert res.solver["gap_to_certified_bound"] == pytest.approx(res.metrics.d_max_m / detour - 1.0)
+    assert res.solver["certified_capacity_share"] >= 1 - ao.RefineOptions().quality_slack
 
 
 def test_a_start_without_proposals_is_one_ranked_proposal():
