@@ -26,11 +26,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import linprog
 
 from ._corridors import Corridors
 from ._errors import InputError
 from ._scenario import Scenario
+from ._small_lp import OPTIMAL, small_lp
 
 __all__ = ["CorridorProblem", "ConicMIP", "FORMS", "build_corridor_problem", "infer_assignment", "nearest_assignment"]
 
@@ -352,13 +352,12 @@ def _polytope_bounds(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarra
     R = A.shape[0]
     region_lo = np.tile(lo, (R, 1)).astype(float)
     region_hi = np.tile(hi, (R, 1)).astype(float)
-    bounds = list(zip(lo, hi))
     for r in range(R):
         for d in range(3):
             for sign, out in ((1.0, region_lo), (-1.0, region_hi)):
                 cost = np.zeros(3)
                 cost[d] = sign
-                sol = linprog(cost, A_ub=A[r], b_ub=b[r], bounds=bounds, method="highs")
-                if sol.status == 0:
-                    out[r, d] = sol.x[d]
+                status, x = small_lp(cost, A[r], b[r], lo, hi)
+                if status == OPTIMAL:
+                    out[r, d] = x[d]
     return region_lo, region_hi

@@ -8,11 +8,11 @@ import math
 import time
 
 import numpy as np
-from scipy.optimize import linprog
 from scipy.spatial import HalfspaceIntersection, QhullError
 
 from ._errors import DeadlineExceeded
 from ._scenario import Scenario
+from ._small_lp import OPTIMAL, small_lp
 
 __all__: list[str] = []
 
@@ -112,11 +112,10 @@ def _covered_fraction(a, b, lo, hi, sample) -> float:
 def _chebyshev(a, b) -> tuple[np.ndarray | None, float]:
     """Largest inscribed ball of {a x <= b}: max rho s.t. a x + |a_i| rho <= b, rho >= 0."""
     norms = np.linalg.norm(a, axis=1)
-    res = linprog(np.array([0.0, 0.0, 0.0, -1.0]), A_ub=np.column_stack([a, norms]), b_ub=b,
-                  bounds=[(None, None)] * 3 + [(0.0, None)], method="highs")
-    if res.status != 0:
+    status, x = small_lp([0.0, 0.0, 0.0, -1.0], np.column_stack([a, norms]), b, [-np.inf] * 3 + [0.0], [np.inf] * 4)
+    if status != OPTIMAL:
         return None, -math.inf
-    return res.x[:3].copy(), float(res.x[3])
+    return x[:3].copy(), float(x[3])
 
 
 def _pad(regions) -> tuple[np.ndarray, np.ndarray]:
@@ -143,9 +142,9 @@ def _polytope_adjacency(regions) -> np.ndarray:
         hit = (verts[s] is not None and np.any(np.all(verts[s] @ ar.T <= br + _ADJ_TOL, axis=1))) or (
             verts[r] is not None and np.any(np.all(verts[r] @ as_.T <= bs + _ADJ_TOL, axis=1)))
         if not hit:
-            res = linprog(np.zeros(3), A_ub=np.vstack([ar, as_]), b_ub=np.concatenate([br, bs]) + _ADJ_TOL,
-                          bounds=[(None, None)] * 3, method="highs")
-            hit = res.status == 0
+            status, _ = small_lp(np.zeros(3), np.vstack([ar, as_]), np.concatenate([br, bs]) + _ADJ_TOL,
+                                 [-np.inf] * 3, [np.inf] * 3)
+            hit = status == OPTIMAL
         adj[r, s] = adj[s, r] = hit
     return adj
 

@@ -7,13 +7,13 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from scipy.optimize import linprog
 from scipy.spatial import HalfspaceIntersection
 
 from ._errors import InputError
 from ._geometry import Box
 from ._regions import _ADJ_TOL, _CONTAIN_TOL, _REACH_PAD_M, _check_deadline, _domain, _near_parts
 from ._scenario import Scenario
+from ._small_lp import INFEASIBLE, OPTIMAL, small_lp
 
 __all__: list[str] = []
 
@@ -102,9 +102,9 @@ def _box_is_free(lo, hi, parts) -> bool:
     for a, b, vx in parts:
         if np.any(vx.max(axis=0) <= lo) or np.any(vx.min(axis=0) >= hi):
             continue
-        res = linprog(np.array([0.0, 0.0, 0.0, -1.0]), A_ub=np.column_stack([a, np.ones(len(b))]), b_ub=b,
-                      bounds=[*zip(lo, hi), (None, 1.0)], method="highs")
-        if res.status == 0 and res.x[3] > _ADJ_TOL:
+        status, x = small_lp([0.0, 0.0, 0.0, -1.0], np.column_stack([a, np.ones(len(b))]), b,
+                             [*lo, -np.inf], [*hi, 1.0])
+        if status == OPTIMAL and x[3] > _ADJ_TOL:
             return False
     return True
 
@@ -128,9 +128,9 @@ def _separate(a, b, parts, verts, first) -> tuple[np.ndarray, np.ndarray]:
             pa, pb, _ = parts[k]
             # deepest t with a point of the region t inside every face of the part
             stacked = np.vstack([np.column_stack([a, np.zeros(len(b))]), np.column_stack([pa, np.ones(len(pb))])])
-            res = linprog(np.array([0.0, 0.0, 0.0, -1.0]), A_ub=stacked, b_ub=np.concatenate([b, pb]),
-                          bounds=[(None, None)] * 3 + [(None, 1.0)], method="highs")
-            if res.status == 2 or (res.status == 0 and res.x[3] < -_ADJ_TOL):
+            status, x = small_lp([0.0, 0.0, 0.0, -1.0], stacked, np.concatenate([b, pb]),
+                                 [-np.inf] * 4, [np.inf] * 3 + [1.0])
+            if status == INFEASIBLE or (status == OPTIMAL and x[3] < -_ADJ_TOL):
                 continue  # disjoint, with room to spare
         j = best[k]
         b[j] = min(b[j], float(np.min(parts[k][2] @ a[j])))

@@ -73,8 +73,9 @@ def test_an_untrusted_or_too_low_estimate_sends_the_pipeline_to_the_topology_sea
 def test_the_detour_bound_certifies_the_optimum_round_a_tall_wall(wall_optimum):
     scn, cert = wall_optimum
     start = _Ranked(_far_chain(scn), cert.chain[1:-1], None)
-    res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
-                   options=ao.RefineOptions(learned_slack=None))
+    # the optimum's bottleneck is 97.6 % of the capacity at the bound (1.3 % in distance)
+    options = ao.RefineOptions(quality_slack=0.03, learned_slack=None)
+    res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60, options=options)
     assert res.feasible, res.message
     assert res.solver["topology_search"] is False
     assert res.solver["gate"]["passed_by"] == "detour bound (certified)"
@@ -82,7 +83,7 @@ def test_the_detour_bound_certifies_the_optimum_round_a_tall_wall(wall_optimum):
     assert detour == pytest.approx(ao.detour_bound(scn, res.solver["bound_m"]["detour"] * 1.2), rel=1e-9)
     assert ao.straight_line_bound(scn) < detour <= cert.metrics.d_max_m
     assert res.solver["gap_to_certified_bound"] == pytest.approx(res.metrics.d_max_m / detour - 1.0)
-    assert res.solver["certified_capacity_share"] >= 1 - ao.RefineOptions().quality_slack
+    assert res.solver["certified_capacity_share"] >= 1 - options.quality_slack
 
 
 def test_a_start_without_proposals_is_one_ranked_proposal():

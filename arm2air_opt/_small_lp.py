@@ -1,0 +1,85 @@
+"""Tiny linear programs (a handful of variables, tens of rows) on one reused HiGHS instance.
+
+The corridor builders solve about a thousand such LPs on a real city (Chebyshev centres,
+region adjacency, free boxes, region bounding boxes). ``scipy.optimize.linprog`` spends
+about 1.5 ms on each in option checks and conversions, ten times the solve itself; passing
+the model straight to one ``highspy.Highs`` per process costs about 0.15 ms.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+
+import numpy as np
+
+__all__: list[str] = []
+
+OPTIMAL, INFEASIBLE, OTHER = "optimal", "infeasible", "other"
+
+_SOLVER: dict[int, object] = {}      # process id -> its Highs (a forked child makes its own)
+
+
+def small_lp(c, A_ub, b_ub, lower, upper) -> tuple[str, np.ndarray | None]:
+    """``min c . x`` subject to ``A_ub x <= b_ub`` and ``lower <= x <= upper`` (entries of
+    +-inf: no bound). Returns (status, x): ``OPTIMAL`` with the solution, ``INFEASIBLE``, or
+    ``OTHER`` (unbounded, or the solver gave up), the last two with ``x = None``."""
+    import highspy
+
+    c = np.asarray(c, dtype=float)
+    A = np.ascontiguousarray(A_ub, dtype=float)
+    m, n = A.shape
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = n, m
+    lp.col_cost_ = c
+    lp.col_lower_ = np.asarray(lower, dtype=float)
+    lp.col_upper_ = np.asarray(upper, dtype=float)
+    lp.row_lower_ = np.full(m, -np.inf)
+    lp.row_upper_ = np.asarray(b_ub, dtype=float)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+    lp.a_matrix_.start_ = np.arange(0, m * n + 1, n, dtype=np.int32)
+    lp.a_matrix_.index_ = np.tile(np.arange(n, dtype=np.int32), m)
+    lp.a_matrix_.value_ = A.ravel()
+    h = _solver()
+    h.passModel(lp)
+    h.run()
+    status = h.getModelStatus()
+    if status == highspy.HighsModelStatus.kOptimal:
+        return OPTIMAL, np.array(h.getSolution().col_value)
+    if status == highspy.HighsModelStatus.kInfeasible:
+        return INFEASIBLE, None
+    return OTHER, None
+
+
+def _solver():
+    h = _SOLVER.get(os.getpid())
+    if h is None:
+        import highspy
+
+        with _stdout_muted():                 # the constructor prints HiGHS's banner
+            h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("threads", 1)
+        _SOLVER.clear()
+        _SOLVER[os.getpid()] = h
+    return h
+
+
+@contextlib.contextmanager
+def _stdout_muted():
+    """File descriptor 1 pointed at /dev/null (native code writes there, not to sys.stdout)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):       # no real stdout (a notebook): leave it
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
