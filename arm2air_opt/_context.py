@@ -88,6 +88,7 @@ class Candidate:
     score: float
     assignment: np.ndarray | None = None
     nlp: NLPSolution | None = None
+    prior: np.ndarray | None = None     # the relays its movement is measured from (None: none)
 
     @property
     def feasible(self) -> bool:
@@ -229,7 +230,8 @@ class SolveContext:
         with self.timed("verify"):
             chain = self.chain(relays)
             m = evaluate(self.scenario, chain, None if prior is None else self.chain(prior))
-        cand = Candidate(label, relays, chain, m, self.score(m, relays, prior), assignment, nlp)
+        cand = Candidate(label, relays, chain, m, self.score(m, relays, prior), assignment, nlp,
+                         None if prior is None else np.asarray(prior, dtype=float))
         self.best_seen = better(self.best_seen, cand)
         return cand
 

@@ -62,7 +62,8 @@ def solve(scenario: Scenario, *, prior=None, warm_start: WarmStart | None = None
     ``warm_start``: an object with ``propose(scenario) -> (N, 3)``, or a chain ((N, 3) relays
     or the (N+2, 3) chain) to start from (default: the best start available, see
     ``default_warm_start``). ``prior``: the structural prior X0 of the
-    movement term, (N, 3) relays or (N+2, 3) chain (default: the warm start). ``backend``:
+    movement term, (N, 3) relays or (N+2, 3) chain (default: with ``arm2air`` each candidate's
+    own start, so that a hypothesis is refined near itself; otherwise the warm start). ``backend``:
     the mixed-integer backend of ``micp`` (default ``scip``) and of the topology search.
     ``time_limit`` in seconds bounds the whole call. ``rng``: a ``numpy.random.Generator``
     or a seed for the methods that sample (default seed 0, so every call is repeatable).
@@ -208,7 +209,11 @@ def arm2air(ctx: SolveContext) -> Result:
         return ctx.result(None)
     proposals = ctx.warm_proposals()
     warm = proposals.relays[0]
-    prior = ctx.prior_relays if ctx.prior_relays is not None else warm
+    # The movement term: from the caller's prior; without one, each candidate's polish is held
+    # near its own start (a hypothesis on the other side of a block is not pulled back across).
+    given = ctx.prior_relays
+    prior = given if given is not None else warm
+    ctx.solver["prior"] = "given" if given is not None else "each candidate's own start"
 
     def detour(reference_m: float) -> float:
         with ctx.timed("detour_bound"):
@@ -241,7 +246,7 @@ def arm2air(ctx: SolveContext) -> Result:
             assignment = nearest_assignment(ctx.problem, chain)
             label, repaired = label + " (repaired)", repaired + 1
         tried += 1
-        best = better(best, ctx.polish(label, relays, prior, assignment))
+        best = better(best, ctx.polish(label, relays, given, assignment))
         if gate.passed_by(best):
             break
     ctx.solver["candidates_polished"] = tried
@@ -265,20 +270,20 @@ def arm2air(ctx: SolveContext) -> Result:
             if sol.relays is None:
                 continue
             label = f"topology search (window {window}, {rings} ring)"
-            found = ctx.polish(label, sol.relays, prior, sol.assignment)
+            found = ctx.polish(label, sol.relays, given, sol.assignment)
             gained = best is None or not best.feasible or (
                 found.feasible and found.metrics.d_max_m < (1 - _MIN_GAIN) * best.metrics.d_max_m)
             best = better(best, found)
             if gate.passed_by(best) or not gained:
                 break           # good enough, or the neighbourhood holds nothing better
-    best = _adjust(ctx, best, prior)
+    best = _adjust(ctx, best)
     if best is not None:
         ctx.solver["winner"] = best.label
         gate.record(ctx.solver, best)
     return ctx.result(best)
 
 
-def _adjust(ctx: SolveContext, best: Candidate | None, prior: np.ndarray) -> Candidate | None:
+def _adjust(ctx: SolveContext, best: Candidate | None) -> Candidate | None:
     """Endpoint adjustment: re-assign each hop to the region that now holds it with the most
     room and polish again, while the assignment changes and the chain improves."""
     if best is None or not best.feasible:
@@ -289,7 +294,7 @@ def _adjust(ctx: SolveContext, best: Candidate | None, prior: np.ndarray) -> Can
         assignment = infer_assignment(ctx.problem, best.chain)
         if assignment is None or (best.assignment is not None and np.array_equal(assignment, best.assignment)):
             break
-        cand = ctx.polish(best.label + " + adjusted", best.relays, prior, assignment)
+        cand = ctx.polish(best.label + " + adjusted", best.relays, best.prior, assignment)
         if better(best, cand) is best:
             break
         best = cand

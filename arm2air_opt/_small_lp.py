@@ -45,6 +45,12 @@ def small_lp(c, A_ub, b_ub, lower, upper) -> tuple[str, np.ndarray | None]:
     h.passModel(lp)
     h.run()
     status = h.getModelStatus()
+    if status == highspy.HighsModelStatus.kUnboundedOrInfeasible:
+        # presolve can leave the two undecided; the simplex without it tells them apart
+        h.setOptionValue("presolve", "off")
+        h.run()
+        status = h.getModelStatus()
+        h.setOptionValue("presolve", "choose")
     if status == highspy.HighsModelStatus.kOptimal:
         return OPTIMAL, np.array(h.getSolution().col_value)
     if status == highspy.HighsModelStatus.kInfeasible:

@@ -18,7 +18,7 @@ from conftest import enclosed_gateway_scenario, wall_scenario  # noqa: E402
 def _params(settings, rng, *, x0, waypoint):
     """A relay's data with every kind of row in play: a neighbour's separation half-space,
     two region planes per step, and two range balls."""
-    K, M, F = settings.horizon, settings.n_others, 2 * settings.max_planes
+    K, F = settings.horizon, 2 * settings.max_planes
     base = baselines.RelayParams.idle(settings, x0)
     sep_a, sep_b = base.sep_a.copy(), base.sep_b.copy()
     neighbour = np.asarray(x0) + np.array([2.0, 0.5, 0.0])

@@ -86,6 +86,22 @@ def test_the_detour_bound_certifies_the_optimum_round_a_tall_wall(wall_optimum):
     assert res.solver["certified_capacity_share"] >= 1 - options.quality_slack
 
 
+def test_without_a_prior_each_candidate_is_held_near_its_own_start(wall_optimum):
+    scn, cert = wall_optimum
+    start = _Ranked(_far_chain(scn), cert.chain[1:-1], None)
+    options = ao.RefineOptions(quality_slack=0.03, learned_slack=None)
+    res = ao.solve(scn, warm_start=start, time_limit=60, options=options)
+    assert res.feasible, res.message
+    assert res.solver["prior"] == "each candidate's own start"
+    assert res.solver["winner"].startswith("optimum") and res.solver["topology_search"] is False
+    # the optimum is polished near itself, not pulled towards the far (top-ranked) chain
+    far = float(np.sqrt(np.sum((cert.chain[1:-1] - _far_chain(scn)) ** 2)))
+    assert res.metrics.move_m < 0.05 * far
+    assert res.metrics.c_bot_bps == pytest.approx(cert.metrics.c_bot_bps, rel=1e-3)
+    given = ao.solve(scn, warm_start=start, prior=_far_chain(scn), time_limit=60, options=options)
+    assert given.solver["prior"] == "given"
+
+
 def test_a_start_without_proposals_is_one_ranked_proposal():
     scn = wall_scenario()
     res = ao.solve(scn, warm_start=ao.StraightLineStart(), time_limit=60)
