@@ -247,13 +247,20 @@ class ObstacleSet:
         (shrunk by the LoS tolerance) makes a point on a face count as outside."""
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         found = np.full(len(pts), -1, dtype=np.int64)
-        # parts in chunks: (M, parts, F) temporaries of at most ~_PAIRS_PER_CHUNK x F values
+        # parts in chunks: (M, parts) temporaries of at most ~_PAIRS_PER_CHUNK values
         step = max(1, _PAIRS_PER_CHUNK // max(len(pts), 1))
         for lo in range(0, self.n_parts, step):
             a, b = self.a[lo:lo + step], self.b[lo:lo + step]
-            inside = np.all(np.einsum("mj,pfj->mpf", pts, a) < b[None] + grow, axis=2)   # (M, parts)
-            hit = inside.any(axis=1) & (found < 0)
-            found[hit] = self.building_of_part[lo + np.argmax(inside[hit], axis=1)]
+            # face by face over the (point, part) pairs still inside all faces so far: most
+            # pairs leave at the first faces, so this costs a few faces' work, not F
+            m, p = np.nonzero(pts @ a[:, 0].T < b[None, :, 0] + grow)
+            for f in range(1, a.shape[1]):
+                keep = np.einsum("ij,ij->i", pts[m], a[p, f]) < b[p, f] + grow
+                m, p = m[keep], p[keep]
+            # pairs come sorted by point, then part: the first of each point is its lowest part
+            m, first = np.unique(m, return_index=True)
+            new = found[m] < 0
+            found[m[new]] = self.building_of_part[lo + p[first[new]]]
         return found
 
 

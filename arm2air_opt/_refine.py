@@ -249,6 +249,8 @@ def arm2air(ctx: SolveContext) -> Result:
         best = better(best, ctx.polish(label, relays, given, assignment))
         if gate.passed_by(best):
             break
+        if tried == 1 and opts.topology_steps and opts.topology_backend in EXACT_BACKENDS:
+            prestart()        # a topology search may follow: its child process starts meanwhile
     ctx.solver["candidates_polished"] = tried
     ctx.solver["candidates_repaired"] = repaired
     ctx.solver["topology_search"] = False

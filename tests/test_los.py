@@ -122,3 +122,24 @@ def test_los_agrees_with_trimesh_ray_casting_on_12000_random_segments():
     assert total >= 10_000
     assert 0.2 * total < blocked_total < 0.8 * total  # both outcomes well represented
     assert disagree == 0
+
+
+@pytest.mark.parametrize("grow", [-1e-6, 0.0, 0.7])
+def test_building_containing_matches_a_loop_over_every_part_and_face(grow):
+    """The vectorised point test (face by face over surviving pairs) against the definition:
+    the first building with a part whose every face, shifted by ``grow``, has the point
+    strictly inside. Overlapping buildings make "first" matter."""
+    scn = _polytope_city(5)
+    rng = np.random.default_rng(2)
+    pts = rng.uniform([0, 0, 0], [90, 90, 20], (3000, 3))
+    parts = [(i, part) for i, bld in enumerate(scn.buildings) for part in bld.parts]
+    expected = np.full(len(pts), -1)
+    for m, x in enumerate(pts):
+        for i, part in parts:
+            a, b = part.halfspaces
+            if np.all(a @ x < b + grow):
+                expected[m] = i
+                break
+    found = scn.obstacles.building_containing(pts, grow=grow)
+    assert np.array_equal(found, expected)
+    assert 100 < np.count_nonzero(found >= 0) < len(pts)        # both outcomes are exercised
