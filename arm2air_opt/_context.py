@@ -35,8 +35,9 @@ __all__ = ["Candidate", "RefineOptions", "SolveContext", "better"]
 
 @dataclass(frozen=True)
 class RefineOptions:
-    """Settings of the pipeline. ``quality_slack`` was selected on the validation split; the
-    others were set while developing and not tuned on a split."""
+    """Settings of the pipeline. ``quality_slack``, ``learned_slack`` and ``topology_steps``
+    were selected on the validation split; the others were set while developing and not tuned
+    on a split."""
 
     corridor_method: str = "auto"          # "boxes", "iris" or "auto"
     weights: NLPWeights = field(default_factory=NLPWeights)
@@ -46,14 +47,18 @@ class RefineOptions:
     # optimum's); selected on the validation split by `python -m studies.tune_refine`.
     quality_slack: float = 0.02
     # Or at least (1 - learned_slack) times the capacity at the warm start's estimate of the
-    # optimum's longest hop (uncertified; None: never trust an estimate). Selected on the validation split
-    # by `python -m studies.tune_refine --reference pipeline` with the shipped learned start.
-    learned_slack: float | None = 0.0
+    # optimum's longest hop (uncertified; None: never trust an estimate), once every hypothesis
+    # of the start is polished. Selected on the validation split by `python -m studies.tune_refine`
+    # with the shipped learned start: 0.01 and 0.02 both 30/30 within 1 %, 10 searches (off: 12).
+    learned_slack: float | None = 0.01
     # Whether the gate may use the detour bound besides the straight-line bound (both are
     # certified; the detour bound costs a few ms, once, when a chain misses the other).
     detour_bound: bool = True
-    # Topology search: (chain-index window, overlap-graph rings) of each restriction tried.
-    topology_steps: tuple[tuple[int, int], ...] = ((1, 0), (1, 1))
+    # Topology search: (chain-index window, overlap-graph rings) of each restriction tried,
+    # in turn while each gains. One ring from the start: on the validation split the ring-less
+    # first step found nothing on the maps whose optimum lies one region over, and the search
+    # ended there (29/30 within 1 %, worst 96.6 %; with one ring 30/30, worst 99.5 %, no slower).
+    topology_steps: tuple[tuple[int, int], ...] = ((1, 1),)
     topology_backend: str = "highs"
     # One outer-approximation round: the topology search needs the MILP's assignment, and the
     # NLP polish then meets the exact geometry; more rounds cost 3-4x the time and changed the

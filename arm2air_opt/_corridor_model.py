@@ -265,11 +265,14 @@ def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
     # Each relay i is the end of hop i-1 and the start of hop i.
     ends = [(h, i) for h in range(H) for i in (h, h + 1) if 1 <= i <= n]
     extra_lb, extra_ub = [], []
+    big_m = _big_m(problem)                                   # (R, F)
+    # A face that the relay bounds already keep (big-M 0: a.x <= b on the whole box) needs
+    # no row; on box maps that is every region face on the altitude limits, about 40 %.
+    binding = np.any(problem.A != 0, axis=2) & (big_m > 0)
     if form == "bigm":
-        big_m = _big_m(problem)                               # (R, F)
         for h, i in ends:
             for r in np.flatnonzero(problem.allowed[h]):
-                for f in np.flatnonzero(np.any(problem.A[r] != 0, axis=1)):
+                for f in np.flatnonzero(binding[r]):
                     m = big_m[r, f]
                     rows.add(list(x_index[i - 1]) + [y_of[(h, int(r))]], list(problem.A[r, f]) + [m],
                              -np.inf, problem.b[r, f] + m)
@@ -285,7 +288,7 @@ def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
                 y = y_of[(h, int(r))]
                 extra_lb.extend(np.minimum(problem.lo, 0.0))
                 extra_ub.extend(np.maximum(problem.hi, 0.0))
-                for f in np.flatnonzero(np.any(problem.A[r] != 0, axis=1)):
+                for f in np.flatnonzero(binding[r]):        # z in [lo y, hi y] keeps the others
                     rows.add(list(z) + [y], list(problem.A[r, f]) + [-problem.b[r, f]], -np.inf, 0.0)
                 for d in range(3):
                     rows.add([z[d], y], [1.0, -problem.hi[d]], -np.inf, 0.0)

@@ -11,9 +11,9 @@ Methods (by name):
   of the capacity at a certified lower bound on the longest hop (the straight-line bound, or
   the detour bound around buildings too tall to overfly, see ``_detour_bound``), or within
   ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
-  uncertified; ``solver["gate"]`` says which).
-  When no candidate passes, a topology search solves the corridor model restricted to regions near the chain, the
-  prior and the coarse grid route (the chain's own regions, then one ring of neighbours),
+  uncertified, and only once every proposal is polished; ``solver["gate"]`` says which).
+  When no candidate passes, a topology search solves the corridor model restricted to regions near the best
+  chain, the caller's prior and the coarse grid route (their own regions and one ring of neighbours),
   then endpoint adjustment re-assigns each hop to
   the region that now holds it with the most room and polishes again while that helps.
 - ``micp``: the corridor model cold, with a named backend (default ``scip``, exact), then
@@ -151,7 +151,7 @@ class _Gate:
     ``slack`` of the capacity at a certified lower bound on the optimum's longest hop (the
     straight-line bound, then the detour bound, computed once when first needed), or within
     ``learned_slack`` of the capacity at the warm start's estimate of the optimum (learned,
-    uncertified; ``None``: never trusted). A certified pass therefore guarantees a bottleneck
+    uncertified; ``None``: never trusted; the caller says when it may decide). A certified pass therefore guarantees a bottleneck
     of at least ``1 - slack`` of the optimum's."""
 
     def __init__(self, scenario: Scenario, estimate_m: float | None, slack: float, learned_slack: float | None,
@@ -171,7 +171,9 @@ class _Gate:
     def _within(self, d: float, bound_m: float, slack: float) -> bool:
         return float(self._capacity(d)) >= (1 - slack) * float(self._capacity(bound_m))
 
-    def passed_by(self, cand: Candidate | None) -> str | None:
+    def passed_by(self, cand: Candidate | None, *, learned: bool = True) -> str | None:
+        """Which bound lets ``cand`` skip the topology search (None: none). ``learned``:
+        whether the estimate may decide yet."""
         if cand is None or not cand.feasible:
             return None
         d = cand.metrics.d_max_m
@@ -182,7 +184,7 @@ class _Gate:
             self.detour_m = self._detour(d)
         if self.detour_m is not None and self._within(d, self.detour_m, self.slack):
             return "detour bound (certified)"
-        if self.estimate_m is not None and self.learned_slack is not None \
+        if learned and self.estimate_m is not None and self.learned_slack is not None \
                 and self._within(d, max(self.estimate_m, self.certified_m), self.learned_slack):
             return "learned estimate (uncertified)"
         return None
@@ -247,7 +249,10 @@ def arm2air(ctx: SolveContext) -> Result:
             label, repaired = label + " (repaired)", repaired + 1
         tried += 1
         best = better(best, ctx.polish(label, relays, given, assignment))
-        if gate.passed_by(best):
+        # A certified bound may stop at any candidate; the estimate only once every hypothesis
+        # is polished: an estimate above the optimum would pass the first fair one (val/000: a
+        # top-1 hypothesis 3 % short passed while hypothesis 2 polished to the optimum).
+        if gate.passed_by(best, learned=tried >= len(proposals.relays)):
             break
         if tried == 1 and opts.topology_steps and opts.topology_backend in EXACT_BACKENDS:
             prestart()        # a topology search may follow: its child process starts meanwhile
@@ -256,7 +261,12 @@ def arm2air(ctx: SolveContext) -> Result:
     ctx.solver["topology_search"] = False
     if not gate.passed_by(best) and not ctx.out_of_time("candidates"):
         ctx.solver["topology_search"] = True
-        bases = [ctx.chain(prior)] + ([best.chain] if best is not None and best.feasible else [ctx.chain(warm)])
+        # Near the best chain (else the warm start) and the caller's prior, if any. Not the
+        # warm start besides: it is one of the candidates the best chain already stands for
+        # (validation split: the same 30/30 within 1 % without it).
+        bases = [best.chain] if best is not None and best.feasible else [ctx.chain(warm)]
+        if given is not None:
+            bases.append(ctx.chain(given))
         # A route of its own, from the free-space grid, so that a warm start on the wrong
         # side of a block does not confine the search to that side.
         if (relays := route()) is not None:

@@ -17,9 +17,11 @@ The paper fixes every quality criterion on the validation split. Here there are 
 
 Each map is solved once by the certified ``micp`` (SCIP), or, with ``--reference pipeline``,
 taken from the cached pipeline teachers of ``arm2air_learn``. For each criterion the chosen
-slack is the fastest (median time) whose bottleneck stays within 1 % of the certified
-optimum on at least ``--quota`` of the maps and within 3 % on every map; where none does,
-the fastest of the most accurate (largest share within 1 %, then smallest worst gap). Every
+slack is, of those whose bottleneck stays within 1 % of the certified optimum on at least
+``--quota`` of the maps and within 3 % on every map (where none does,
+the most accurate: largest share within 1 %, then smallest worst gap) with the fewest
+topology searches, then the smallest slack. Not the fastest median: the search count decides
+the time and is exact, where two runs of one configuration differed by 40 % in median. Every
 solve is a task of the study runner (rows in ``rows.jsonl`` as they end; a rerun resumes;
 ``--workers``, ``--executor``); times leave out the map's corridors and the worker's start
 costs, alike for every slack.
@@ -39,7 +41,7 @@ from ._runs import (Task, add_runner_arguments, format_table, parse_numbers, run
                     write_run_info)
 from ._tasks import refine_options_to_dict
 
-__all__ = ["FIELDS", "main"]
+__all__ = ["FIELDS", "choose", "main"]
 
 FIELDS = ["map", "family", "seed", "criterion", "slack", "feasible", "topology_search", "time_s", "gap_pct"]
 
@@ -140,21 +142,34 @@ def main(argv: list[str] | None = None) -> int:
         mine = [s for s in summary if s["criterion"] == criterion]
         if not mine:
             continue
-        ok = [s for s in mine if s["within"] >= args.quota and s["gap_max"] <= 3.0]
-        if not ok:      # the most accurate ones (share within 1 %, then the worst gap); the fastest of them
-            top = max(s["within"] for s in mine)
-            ok = [s for s in mine if s["within"] == top]
-            ok = [s for s in ok if s["gap_max"] == min(t["gap_max"] for t in ok)]
-        chosen = min(ok, key=lambda s: s["time_median"])
+        chosen = choose(mine, args.quota)
         reached = chosen["within"] >= args.quota and chosen["gap_max"] <= 3.0
         print(f"chosen {criterion}_slack = {chosen['slack']}"
-              + ("" if reached else f" (no slack reached the quota {args.quota:g} within 3 % everywhere: the fastest "
-                                    f"of the most accurate)"))
+              + ("" if reached else f" (no slack reached the quota {args.quota:g} within 3 % everywhere: of "
+                                    f"the most accurate)"))
     (args.out / "summary.csv").write_text(
         "criterion,slack,maps,time_median_s,share_within_1pct,gap_max_pct,topology_searches\n" + "".join(
             f"{s['criterion']},{s['slack']},{s['maps']},{s['time_median']:.4f},{s['within']:.4f},"
             f"{s['gap_max']:.4f},{s['topology']}\n" for s in summary), encoding="utf-8")
     return 0
+
+
+def choose(rows: list[dict], quota: float) -> dict:
+    """The summary row to adopt: of the rows within 1 % on ``quota`` of the maps and within 3 %
+    everywhere (where none is, the most accurate: largest share within 1 %, then smallest worst
+    gap), the fewest topology searches (the cost that decides the time, and a count, where
+    medians of one configuration run twice differed by 40 % on two loaded cores), then the
+    smallest slack (the stronger guarantee; "off" trusts no estimate at all)."""
+    ok = [s for s in rows if s["within"] >= quota and s["gap_max"] <= 3.0]
+    if not ok:
+        top = max(s["within"] for s in rows)
+        ok = [s for s in rows if s["within"] == top]
+        ok = [s for s in ok if s["gap_max"] == min(t["gap_max"] for t in ok)]
+    return min(ok, key=lambda s: (s["topology"], _slack_value(s["slack"])))
+
+
+def _slack_value(label: str) -> float:
+    return float("-inf") if label == "off" else float(label)
 
 
 def _label(slack: float | None) -> str:

@@ -58,6 +58,20 @@ def test_a_true_estimate_lets_the_optimum_pass_without_a_topology_search(wall_op
     assert res.solver["gap_to_straight_line_bound"] > 0.05
 
 
+def test_an_estimate_decides_only_once_every_hypothesis_is_polished(wall_optimum):
+    """An estimate above the optimum would pass the first fair chain; the better second
+    hypothesis is polished first and wins."""
+    scn, cert = wall_optimum
+    start = _Ranked(_far_chain(scn), cert.chain[1:-1], 1.5 * cert.metrics.d_max_m)
+    res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
+                   options=ao.RefineOptions(learned_slack=0.01, detour_bound=False))
+    assert res.feasible, res.message
+    assert res.solver["gate"]["passed_by"] == "learned estimate (uncertified)"
+    assert res.solver["candidates_polished"] == 2
+    assert res.solver["winner"].startswith("optimum")
+    assert res.metrics.d_max_m == pytest.approx(cert.metrics.d_max_m, rel=5e-3)
+
+
 def test_an_untrusted_or_too_low_estimate_sends_the_pipeline_to_the_topology_search(wall_optimum):
     scn, cert = wall_optimum
     for estimate, slack in ((cert.metrics.d_max_m, None), (0.8 * cert.metrics.d_max_m, 0.0)):

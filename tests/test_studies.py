@@ -65,6 +65,19 @@ def test_tune_refine_chooses_a_slack_and_resumes(tmp_path):
     assert again.returncode == 0 and len(list(csv.DictReader((tmp_path / "results.csv").open()))) == 4
 
 
+def test_tune_refine_adopts_the_fewest_searches_then_the_smallest_slack():
+    from studies.tune_refine import choose
+
+    row = lambda slack, within, gap, topology, time: {"slack": slack, "within": within, "gap_max": gap,
+                                                       "topology": topology, "time_median": time}
+    rows = [row("off", 1.0, 0.5, 12, 0.10), row("0", 1.0, 0.5, 11, 0.20), row("0.01", 1.0, 0.5, 10, 0.30),
+            row("0.02", 1.0, 0.5, 10, 0.05), row("0.03", 0.90, 0.5, 2, 0.01)]
+    assert choose(rows, 0.95)["slack"] == "0.01"          # not the fastest 0.02, not the inaccurate 0.03
+    assert choose(rows[:1] + [row("0", 1.0, 0.5, 12, 0.01)], 0.95)["slack"] == "off"   # a tie trusts nothing
+    short = [row("0.02", 0.80, 2.0, 3, 0.1), row("0.03", 0.90, 4.0, 1, 0.1), row("0.05", 0.90, 3.5, 0, 0.1)]
+    assert choose(short, 0.95)["slack"] == "0.05"          # none reaches the quota: the most accurate
+
+
 def test_results_table_refuses_a_file_with_other_columns(tmp_path):
     path = tmp_path / "r.csv"
     table = ResultsTable(path, ["a", "b"], ["a"])
