@@ -151,8 +151,8 @@ class _Gate:
     ``slack`` of the capacity at a certified lower bound on the optimum's longest hop (the
     straight-line bound, then the detour bound, computed once when first needed), or within
     ``learned_slack`` of the capacity at the warm start's estimate of the optimum (learned,
-    uncertified; ``None``: never trusted; the caller says when it may decide). A certified pass therefore guarantees a bottleneck
-    of at least ``1 - slack`` of the optimum's."""
+    uncertified; ``None``: never trusted; the caller says when it may decide). A certified
+    pass therefore guarantees a bottleneck of at least ``1 - slack`` of the optimum's."""
 
     def __init__(self, scenario: Scenario, estimate_m: float | None, slack: float, learned_slack: float | None,
                  detour: Callable[[float], float] | None):

@@ -16,12 +16,13 @@ The paper fixes every quality criterion on the validation split. Here there are 
   its default.
 
 Each map is solved once by the certified ``micp`` (SCIP), or, with ``--reference pipeline``,
-taken from the cached pipeline teachers of ``arm2air_learn``. For each criterion the chosen
-slack is, of those whose bottleneck stays within 1 % of the certified optimum on at least
-``--quota`` of the maps and within 3 % on every map (where none does,
-the most accurate: largest share within 1 %, then smallest worst gap) with the fewest
-topology searches, then the smallest slack. Not the fastest median: the search count decides
-the time and is exact, where two runs of one configuration differed by 40 % in median. Every
+taken from the cached pipeline teachers of ``arm2air_learn``. For each criterion the
+candidates are the slacks whose bottleneck stays within 1 % of the certified optimum on at
+least ``--quota`` of the maps and within 3 % on every map (where none does, the most
+accurate: largest share within 1 %, then smallest worst gap); of them the one with the fewest
+topology searches is chosen, then the smallest slack. Not the fastest median: the search
+count decides the time and is exact, where two runs of one configuration differed by 40 % in
+median. Every
 solve is a task of the study runner (rows in ``rows.jsonl`` as they end; a rerun resumes;
 ``--workers``, ``--executor``); times leave out the map's corridors and the worker's start
 costs, alike for every slack.
