@@ -267,7 +267,8 @@ def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
     extra_lb, extra_ub = [], []
     big_m = _big_m(problem)                                   # (R, F)
     # A face that the relay bounds already keep (big-M 0: a.x <= b on the whole box) needs
-    # no row; on box maps that is every region face on the altitude limits, about 40 %.
+    # no row; on box maps that is every region face on the altitude limits (364 of 912 faces
+    # on planning-test 30006).
     binding = np.any(problem.A != 0, axis=2) & (big_m > 0)
     if form == "bigm":
         for h, i in ends:

@@ -250,7 +250,7 @@ def arm2air(ctx: SolveContext) -> Result:
         tried += 1
         best = better(best, ctx.polish(label, relays, given, assignment))
         # A certified bound may stop at any candidate; the estimate only once every hypothesis
-        # is polished: an estimate above the optimum would pass the first fair one (val/000: a
+        # (they come first) is polished: an estimate above the optimum would pass the first fair one (val/000: a
         # top-1 hypothesis 3 % short passed while hypothesis 2 polished to the optimum).
         if gate.passed_by(best, learned=tried >= len(proposals.relays)):
             break
