@@ -14,8 +14,8 @@ from ._channel import MAX_PATHLOSS_EXPONENT, MIN_MODEL_DISTANCE_M, ChannelModel,
 from ._cities import FAMILIES, SCALE_LIMITS, SPLITS, TARGET_SCALE, generate_city, split_scenarios, split_specs
 from ._cityjson import CityJSONWarning, import_cityjson, shipped_city
 from ._coarse import coarse_chain
-from ._corridor_model import (ConicMIP, CorridorProblem, build_corridor_problem, infer_assignment,
-                             nearest_assignment, to_conic_mip)
+from ._corridor_model import (ConicMIP, CorridorProblem, build_corridor_problem, geometric_order, infer_assignment,
+                             nearest_assignment, repair_violation_m, to_conic_mip)
 from ._corridors import (COVERAGE_SAMPLES, COVERAGE_SEED, SOLVER_PAD_M, Corridors, corridors_from_boxes,
                          corridors_from_halfspaces, coverage_sample, free_space_corridors)
 from ._errors import ChainError, InputError, ScenarioError
@@ -67,7 +67,7 @@ __all__ = [
     "COVERAGE_SAMPLES", "COVERAGE_SEED", "SOLVER_PAD_M", "Corridors", "corridors_from_boxes", "corridors_from_halfspaces",
     "coverage_sample", "free_space_corridors",
     "BACKENDS", "EXACT_BACKENDS", "ConicMIP", "CorridorProblem", "CorridorSolution", "build_corridor_problem",
-    "infer_assignment", "nearest_assignment", "solve_corridor_problem", "to_conic_mip",
+    "infer_assignment", "nearest_assignment", "geometric_order", "repair_violation_m", "solve_corridor_problem", "to_conic_mip",
     # refinement NLP, warm starts and solve()
     "NLPSolution", "NLPWeights", "RefineOptions", "RefinementNLP", "refinement_nlp", "solve",
     # the method registry and the context every method works with

@@ -19,7 +19,8 @@ import numpy as np
 
 from ._corridor_model import CorridorProblem, build_corridor_problem, nearest_assignment
 from ._corridors import Corridors, free_space_corridors
-from ._errors import InputError, within
+from . import _validate as v
+from ._errors import InputError, ScenarioError, within
 from ._metrics import Metrics, as_chain, evaluate
 from ._mi_backends import BACKENDS, CorridorSolution, solve_corridor_problem
 from ._nlp import NLPSolution, NLPWeights, refinement_nlp
@@ -49,8 +50,14 @@ class RefineOptions:
     # Or at least (1 - learned_slack) times the capacity at the warm start's estimate of the
     # optimum's longest hop (uncertified; None: never trust an estimate), once every hypothesis
     # of the start is polished. Selected on the validation split by `python -m studies.tune_refine`
-    # with the shipped learned start: 0.01 and 0.02 both 30/30 within 1 %, 10 searches (off: 12).
+    # with the shipped learned start: 0.01 and 0.02 both 30/30 within 1 %, 9 searches (off: 12).
     learned_slack: float | None = 0.01
+    # The warm start's proposals are polished in geometric order: by the longest hop plus this
+    # weight times how far the repair's regions are violated (m; ``geometric_order``), not in
+    # the start's own rank (None: keep it). Selected on the validation split by
+    # `python -m studies.tune_rank` with the shipped learned start (top-1 relay RMSE 3.11 m
+    # there, the score head's rank 3.84 m).
+    rank_violation_weight: float | None = 0.3
     # Whether the gate may use the detour bound besides the straight-line bound (both are
     # certified; the detour bound costs a few ms, once, when a chain misses the other).
     detour_bound: bool = True
@@ -74,6 +81,11 @@ class RefineOptions:
             raise InputError("detour_bound", self.detour_bound, "must be True or False")
         if not isinstance(self.weights, NLPWeights):
             raise InputError("weights", self.weights, "must be an NLPWeights")
+        if self.rank_violation_weight is not None:
+            try:
+                v.non_negative(self.rank_violation_weight, "rank_violation_weight")
+            except ScenarioError as exc:        # an option, not a scenario field
+                raise InputError(exc.field, exc.value, exc.problem) from None
         for name in ("quality_slack", "learned_slack"):
             value = getattr(self, name)
             if value is None and name == "learned_slack":

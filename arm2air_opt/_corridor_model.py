@@ -32,12 +32,15 @@ from ._errors import InputError
 from ._scenario import Scenario
 from ._small_lp import OPTIMAL, small_lp
 
-__all__ = ["CorridorProblem", "ConicMIP", "FORMS", "build_corridor_problem", "infer_assignment", "nearest_assignment"]
+__all__ = ["CorridorProblem", "ConicMIP", "FORMS", "build_corridor_problem", "geometric_order", "infer_assignment",
+           "nearest_assignment", "repair_violation_m"]
 
 FORMS = ("bigm", "hull")
 # Mixed-integer backends meet constraints to about 1e-6, so their points may sit that far
 # outside a region; the regions keep margin_m (0.25 m) from every building, so this is safe.
 _CONTAIN_TOL = 2e-6
+# A metre outside a region costs the repair this many metres of slack inside another.
+_VIOLATION_WEIGHT = 1e3
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,19 +151,81 @@ def infer_assignment(problem: CorridorProblem, chain: np.ndarray) -> np.ndarray 
 
 
 def nearest_assignment(problem: CorridorProblem, chain: np.ndarray) -> np.ndarray:
-    """For each hop, the allowed region that holds both its endpoints with the most slack,
-    or, where none holds them, the one they violate least: the repair that lets a chain
-    that is not yet inside the free regions (a regressed or planned one) be polished."""
-    return _best_regions(problem, chain)[0]
+    """The repair that lets a chain that is not yet inside the free regions (a regressed or
+    planned one) be polished: for each hop an allowed region, the one that holds both its
+    endpoints with the most slack or, where none holds them, the one they violate least,
+    such that consecutive hops get regions that share a point. Chosen hop by hop, a repair
+    can put hop h and hop h + 1 in regions that do not meet: no relay can then stand in both,
+    and the polish is infeasible by construction (Delft: 5 of 11 polishes). So the regions
+    are chosen together, by dynamic programming over the hops (Viterbi), with violation
+    costing far more than slack earns; where no such sequence exists, hop by hop."""
+    return _repair(problem, _hop_slack(problem, chain))
 
 
-def _best_regions(problem: CorridorProblem, chain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(region per hop, that region's slack per hop); slack < 0 means an endpoint lies outside."""
+def repair_violation_m(problem: CorridorProblem, chain: np.ndarray) -> float:
+    """How far (m) the chain's hop endpoints lie outside the regions its repair assigns
+    (``nearest_assignment``), summed over the hops: 0 for a chain inside its regions."""
+    hop_slack = _hop_slack(problem, chain)
+    slack = hop_slack[np.arange(problem.n_hops), _repair(problem, hop_slack)]
+    return float(np.sum(np.maximum(-slack, 0.0)))
+
+
+def _repair(problem: CorridorProblem, hop_slack: np.ndarray) -> np.ndarray:
+    """``nearest_assignment`` from the chain's ``_hop_slack`` (N+1, R)."""
+    best = np.argmax(hop_slack, axis=1)
+    if _overlapping(problem.adjacent, best):
+        return best
+    cost = np.where(hop_slack >= 0, -hop_slack, -_VIOLATION_WEIGHT * hop_slack)   # inf where not allowed
+    # Only each hop's allowed regions enter a step (a city of many boxes has thousands).
+    regions = np.flatnonzero(problem.allowed[0])
+    total = cost[0, regions]
+    came_from = []
+    for h in range(1, problem.n_hops):
+        here = np.flatnonzero(problem.allowed[h])
+        if len(regions) == 0 or len(here) == 0:
+            return best
+        step = total[:, None] + np.where(problem.adjacent[np.ix_(regions, here)], 0.0, np.inf)   # (from, to)
+        prev = np.argmin(step, axis=0)
+        came_from.append((here, regions[prev]))        # hop h's region -> hop h-1's best
+        total = step[prev, np.arange(len(here))] + cost[h, here]
+        regions = here
+    last = int(np.argmin(total))
+    if not np.isfinite(total[last]):
+        return best
+    path = [int(regions[last])]
+    for here, prev in reversed(came_from):
+        path.append(int(prev[np.searchsorted(here, path[-1])]))
+    return np.array(path[::-1], dtype=best.dtype)
+
+
+def geometric_order(problem: CorridorProblem, chains, violation_weight: float) -> np.ndarray:
+    """Indices of ``chains`` ((K, N+2, 3)), most promising first: by the longest hop plus
+    ``violation_weight`` times the repair violation (both m), a few ms for K chains. A chain
+    that is short and nearly inside the free regions is the one the polish makes most of."""
+    chains = np.asarray(chains, dtype=float)
+    longest = np.linalg.norm(np.diff(chains, axis=1), axis=2).max(axis=1)
+    violation = np.array([repair_violation_m(problem, c) for c in chains])
+    return np.argsort(longest + violation_weight * violation, kind="stable")
+
+
+def _overlapping(adjacent: np.ndarray, assignment: np.ndarray) -> bool:
+    """Whether consecutive hops' regions share a point."""
+    return bool(np.all(adjacent[assignment[:-1], assignment[1:]]))
+
+
+def _hop_slack(problem: CorridorProblem, chain: np.ndarray) -> np.ndarray:
+    """(N+1, R): how far inside region r both endpoints of hop h lie (min over faces; < 0:
+    outside by that much; -inf where the pair is not allowed)."""
     chain = np.asarray(chain, dtype=float)
     # slack[k, r] = min_f (b[r, f] - A[r, f] . chain[k]), shape (N+2, R)
     slack = np.min(problem.b[None] - np.einsum("rfd,kd->krf", problem.A, chain), axis=2)
     hop_slack = np.minimum(slack[:-1], slack[1:])
-    hop_slack = np.where(problem.allowed, hop_slack, -np.inf)
+    return np.where(problem.allowed, hop_slack, -np.inf)
+
+
+def _best_regions(problem: CorridorProblem, chain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(region per hop, that region's slack per hop); slack < 0 means an endpoint lies outside."""
+    hop_slack = _hop_slack(problem, chain)
     best = np.argmax(hop_slack, axis=1)
     return best, hop_slack[np.arange(problem.n_hops), best]
 

@@ -82,10 +82,17 @@ _IPOPT_STATUS = {
 }
 
 
+# IPOPT's iteration cap. Of 468 polishes that converged (the 69 val and test maps, Delft, and
+# 10-15 relay maps with arm2air, micp, rrt and impc-md), the most took 72 iterations; the ones
+# that end "infeasible" took 85-220 and one ran to the former cap of 300: past 150 a polish
+# only spends the budget. The last iterate of a capped run is verified like any other.
+_MAX_ITER = 150
+
+
 class RefinementNLP:
     """The parametric NLP for N relays and F half-spaces per region (see module docstring)."""
 
-    def __init__(self, n_relays: int, n_faces: int, *, max_iter: int = 300):
+    def __init__(self, n_relays: int, n_faces: int, *, max_iter: int = _MAX_ITER):
         import casadi as ca
 
         self.n, self.F = int(n_relays), int(n_faces)

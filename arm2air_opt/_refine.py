@@ -3,19 +3,21 @@
 Methods (by name):
 
 - ``arm2air``: the paper's refinement (Algorithm 1, lines 7-10). Candidates from the warm
-  start (every proposal of a start that ranks several, in rank order), the prior, a blend
-  of the two, the coarse grid route and laterally displaced samples; each candidate's hops are assigned the free
-  regions that already hold them (or, where a hop lies in none, the region it violates
-  least) and polished by the NLP; hard constraints decide before the objective. The quality
-  gate stops at the first chain good enough: its bottleneck capacity within ``quality_slack``
-  of the capacity at a certified lower bound on the longest hop (the straight-line bound, or
-  the detour bound around buildings too tall to overfly, see ``_detour_bound``), or within
+  start (every proposal of a start that gives several, in ``geometric_order``), the prior, a
+  blend of the two, the coarse grid route and laterally displaced samples; each candidate's
+  hops are assigned the free regions that already hold them (or, where a hop lies in none, the
+  regions the hops violate least that meet from hop to hop, ``nearest_assignment``) and
+  polished by the NLP; hard constraints decide before the objective. The quality gate stops
+  at the first chain good enough: its bottleneck capacity within ``quality_slack`` of the
+  capacity at a certified lower bound on the longest hop (the straight-line bound, or the
+  detour bound around buildings too tall to overfly, see ``_detour_bound``), or within
   ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
   uncertified, and only once every proposal is polished; ``solver["gate"]`` says which).
-  When no candidate passes, a topology search solves the corridor model restricted to regions near the best
-  chain, the caller's prior and the coarse grid route (their own regions and one ring of neighbours),
-  then endpoint adjustment re-assigns each hop to
-  the region that now holds it with the most room and polishes again while that helps.
+  When no candidate passes, even after endpoint adjustment of the best one, a topology
+  search solves the corridor model restricted to regions near the best chain, the caller's
+  prior and the coarse grid route (their own regions and one ring of neighbours), then
+  endpoint adjustment re-assigns each hop to the region that now holds it with the most
+  room and polishes again while that helps.
 - ``micp``: the corridor model cold, with a named backend (default ``scip``, exact), then
   the same NLP polish on its assignment. Its solver statistics carry the certified optimum.
 - ``nlp``: IPOPT once from the given chain alone, each hop held in the region that best
@@ -34,7 +36,7 @@ import numpy as np
 
 from ._coarse import coarse_chain
 from ._context import Candidate, RefineOptions, SolveContext, better
-from ._corridor_model import infer_assignment, nearest_assignment
+from ._corridor_model import geometric_order, infer_assignment, nearest_assignment
 from ._corridors import Corridors
 from ._detour_bound import detour_bound
 from ._errors import DeadlineExceeded, InputError, within
@@ -50,6 +52,11 @@ from ._warmstart import ChainStart, Proposals, WarmStart
 __all__ = ["solve"]
 
 _MIN_GAIN = 0.005          # a topology step that shortens the longest hop by less ends the search
+# Share of micp's time limit kept for the polish of the backend's solution (at most 1 s). On the
+# 10-relay reproducer at a 4 s limit the SCIP child ran about 0.2 s past its own limit and the
+# NLP's build and polish took 0.14 s: a 5 % reserve still ended in "ran out during the NLP".
+_POLISH_RESERVE = 0.1
+_POLISH_RESERVE_MAX_S = 1.0
 
 
 def solve(scenario: Scenario, *, prior=None, warm_start: WarmStart | None = None, method: str = "arm2air",
@@ -209,7 +216,7 @@ def arm2air(ctx: SolveContext) -> Result:
     opts = ctx.options
     if ctx.out_of_time("the warm start"):
         return ctx.result(None)
-    proposals = ctx.warm_proposals()
+    proposals = _in_geometric_order(ctx, ctx.warm_proposals())
     warm = proposals.relays[0]
     # The movement term: from the caller's prior; without one, each candidate's polish is held
     # near its own start (a hypothesis on the other side of a block is not pulled back across).
@@ -241,7 +248,8 @@ def arm2air(ctx: SolveContext) -> Result:
         if ctx.out_of_time("candidates"):
             break
         # A candidate whose hops are not each inside one free region (a regressed chain never
-        # lies exactly in the boxes) is repaired: each hop takes the region it violates least.
+        # lies exactly in the boxes) is repaired: its hops take the regions they violate least
+        # that meet from hop to hop.
         chain = ctx.chain(relays)
         assignment = infer_assignment(ctx.problem, chain)
         if assignment is None:
@@ -259,6 +267,8 @@ def arm2air(ctx: SolveContext) -> Result:
     ctx.solver["candidates_polished"] = tried
     ctx.solver["candidates_repaired"] = repaired
     ctx.solver["topology_search"] = False
+    if not gate.passed_by(best):
+        best = _adjust(ctx, best)      # a few polishes, where a search costs seconds
     if not gate.passed_by(best) and not ctx.out_of_time("candidates"):
         ctx.solver["topology_search"] = True
         # Near the best chain (else the warm start) and the caller's prior, if any. Not the
@@ -295,6 +305,17 @@ def arm2air(ctx: SolveContext) -> Result:
     return ctx.result(best)
 
 
+def _in_geometric_order(ctx: SolveContext, proposals: Proposals) -> Proposals:
+    """The proposals, most promising first by ``geometric_order`` (the start's own rank
+    breaks ties); ``solver["proposal_order"]`` lists their indices in the start's rank."""
+    weight = ctx.options.rank_violation_weight
+    if weight is None or len(proposals.relays) < 2:
+        return proposals
+    order = geometric_order(ctx.problem, [ctx.chain(r) for r in proposals.relays], weight)
+    ctx.solver["proposal_order"] = [int(i) for i in order]
+    return replace(proposals, relays=proposals.relays[order], labels=tuple(proposals.labels[i] for i in order))
+
+
 def _adjust(ctx: SolveContext, best: Candidate | None) -> Candidate | None:
     """Endpoint adjustment: re-assign each hop to the region that now holds it with the most
     room and polish again, while the assignment changes and the chain improves."""
@@ -324,7 +345,10 @@ def micp(ctx: SolveContext) -> Result:
     prior = ctx.prior_relays
     if prior is None and ctx.has_warm_start:
         prior = ctx.warm_relays()
-    sol = ctx.mi(ctx.problem, backend)
+    # The backend leaves a share of the budget to the polish: at a time-out its incumbent
+    # (which knows no pairwise separation) is then polished into a chain, not refused.
+    reserve = min(_POLISH_RESERVE * ctx.time_limit, _POLISH_RESERVE_MAX_S)
+    sol = ctx.mi(ctx.problem, backend, time_limit=ctx.left() - reserve)
     ctx.solver["backend"] = backend
     ctx.solver["certified"] = sol.status is Status.OPTIMAL and backend != "gcs"
     if sol.objective is not None:

@@ -10,8 +10,9 @@ not hold yet, on the executor asked for (in this process, local worker processes
 see ``studies._executors``), and writes one row per task into the folder's store
 (``rows.jsonl``, see ``studies._store``) as each ends: a rerun of a killed study resumes
 where it stopped. A task is keyed by a hash of everything it is made of (its function,
-options, budget and data), so a rerun with other options computes new rows and leaves the
-old ones in the store untouched. A task that raises, crashes its worker or runs past its
+options, budget and data, and the code that computes it: ``code_digest``), so a rerun with
+other options, or after a change to the code, computes new rows and leaves the old ones in
+the store untouched. A task that raises, crashes its worker or runs past its
 budget is a row with status ``failed`` or ``timeout`` and its ``error``.
 
     tasks = [Task("mystudy", name, "arm2air", "studies._tasks:solve_task",
@@ -25,6 +26,9 @@ from __future__ import annotations
 import collections
 import csv
 import datetime as _dt
+import functools
+import hashlib
+import importlib.util
 import json
 import os
 import platform
@@ -40,10 +44,13 @@ from typing import Callable, Iterable
 from ._executors import EXECUTORS, make_executor
 from ._store import Store, canonical_json, digest, write_atomic, write_csv
 
-__all__ = ["RUNNER_FAILURES", "ResultsTable", "Task", "add_runner_arguments", "format_table", "package_versions",
-           "parse_numbers", "plot_vs_paper", "read_run_info", "run_tasks", "runner_options", "write_csv", "write_run_info"]
+__all__ = ["RUNNER_FAILURES", "ResultsTable", "Task", "add_runner_arguments", "code_digest", "format_table",
+           "package_versions", "parse_numbers", "plot_vs_paper", "read_run_info", "run_tasks", "runner_options",
+           "write_csv", "write_run_info"]
 
 RUNNER_FAILURES = ("failed", "timeout")        # statuses of tasks that gave no output
+# The packages whose files compute a row (source, shipped checkpoint and data).
+_CODE_PACKAGES = ("arm2air_opt", "arm2air_learn", "baselines", "studies")
 _PACKAGES = ("numpy", "scipy", "matplotlib", "casadi", "drake", "cvxpy", "clarabel", "torch",
              "pytorch-kinematics", "trimesh", "ompl", "ray", "tqdm")
 
@@ -116,6 +123,25 @@ def _record_tasks(out_dir: Path, tasks: list["Task"], executor: str, elapsed_s: 
     write_atomic(Path(out_dir) / "run.json", json.dumps(info, indent=2, default=str) + "\n")
 
 
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """A hash of every file of the packages that compute rows (their source, the shipped
+    checkpoint and data; caches left out), once per process. Part of every task's key, so
+    that a row is reused only by the code that made it: a rerun into an old folder after a
+    change to the code computes its rows anew, where it would have mixed in old ones."""
+    h = hashlib.sha256()
+    for package in _CODE_PACKAGES:
+        spec = importlib.util.find_spec(package)
+        if spec is None or not spec.submodule_search_locations:
+            continue
+        root = Path(list(spec.submodule_search_locations)[0])
+        for path in sorted(root.rglob("*")):
+            if path.is_file() and "__pycache__" not in path.parts and path.suffix != ".pyc":
+                h.update(f"{package}/{path.relative_to(root).as_posix()}\0".encode())
+                h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
 @dataclass(frozen=True)
 class Task:
     """One unit of a study. ``fn`` is ``"module:function"``, called in the worker as
@@ -160,7 +186,7 @@ class Task:
     @cached_property
     def id(self) -> str:
         return digest({"study": self.study, "map": self.map, "method": self.method, "seed": self.seed,
-                       "options_key": self.options_key, "data": digest(self.data, 64)}, 24)
+                       "options_key": self.options_key, "data": digest(self.data, 64), "code": code_digest()}, 24)
 
     def to_dict(self) -> dict:
         return {"id": self.id, "study": self.study, "map": self.map, "method": self.method, "seed": self.seed,

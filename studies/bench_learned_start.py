@@ -10,7 +10,9 @@ top-ranked hypothesis, of the best of the K hypotheses (an oracle: it knows the 
 of the straight chain; on how many maps top-1 beats the straight chain; the line-of-sight
 blocked hops of the raw chains (top-1 and straight); and the detour side: on maps whose
 teacher leaves the gateway-target line by more than 2 m on average, the share where top-1
-(and where the best hypothesis) leaves it on the same side. The estimate of the optimum's
+(and where the best hypothesis) leaves it on the same side. Top-1 twice: in the score head's
+rank, and in the geometric order in which the pipeline polishes the hypotheses
+(``ao.geometric_order`` with ``RefineOptions().rank_violation_weight``). The estimate of the optimum's
 longest hop is compared with the teacher's (median and 10-90 % range of the relative error).
 Teachers: ``communication`` (the certified optimum, ``micp``) or ``pipeline`` (see
 ``arm2air_learn._teachers``), built once and cached.
@@ -38,10 +40,6 @@ def lateral_offset(scn: ao.Scenario, relays: np.ndarray) -> float:
     return float(np.mean((np.asarray(relays)[:, :2] - scn.gateway[:2]) @ left))
 
 
-def _rmse(a, b) -> float:
-    return float(np.sqrt(np.mean(np.sum((np.asarray(a) - np.asarray(b)) ** 2, axis=1))))
-
-
 def _blocked(scn: ao.Scenario, relays) -> int:
     return int(np.sum(~ao.evaluate(scn, ao.as_chain(scn, relays)).hop_los))
 
@@ -54,39 +52,53 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2, help="processes for teachers not yet cached")
     args = p.parse_args(argv)
     from arm2air_learn import TransformerWarmStart, build_teachers
+    from studies.ablation import relay_rmse
 
     provider = TransformerWarmStart.from_checkpoint(args.checkpoint)
     for split in [s for s in args.splits.split(",") if s]:
         teachers = build_teachers(ao.split_scenarios(split), args.teachers, workers=args.workers, progress=True)
-        top1, best, straight, blocked1, blocked_s, est_err = [], [], [], [], [], []
-        side1 = side_best = detours = 0
+        weight = ao.RefineOptions().rank_violation_weight
+        orders = {"score head": None, f"geometric order (weight {weight})": weight}
+        top1 = {name: [] for name in orders}
+        blocked1 = {name: [] for name in orders}
+        side1 = dict.fromkeys(orders, 0)
+        best, straight, blocked_s, est_err = [], [], [], []
+        side_best = detours = 0
         for t in teachers:
             scn, y = t.scenario, t.relays
             prop = provider.proposals(scn)
-            errs = [_rmse(h, y) for h in prop.relays]
+            errs = [relay_rmse(h, y) for h in prop.relays]
             line = ao.straight_chain(scn)[1:-1]
-            top1.append(errs[0])
+            problem = ao.build_corridor_problem(scn, ao.free_space_corridors(scn))
+            side = lateral_offset(scn, y)
+            detours += abs(side) > 2.0
+            for name, w in orders.items():
+                first = 0 if w is None else int(ao.geometric_order(
+                    problem, [ao.as_chain(scn, h) for h in prop.relays], w)[0])
+                top1[name].append(errs[first])
+                blocked1[name].append(_blocked(scn, prop.relays[first]))
+                if abs(side) > 2.0:
+                    side1[name] += np.sign(lateral_offset(scn, prop.relays[first])) == np.sign(side)
             best.append(min(errs))
-            straight.append(_rmse(line, y))
-            blocked1.append(_blocked(scn, prop.relays[0]))
+            straight.append(relay_rmse(line, y))
             blocked_s.append(_blocked(scn, line))
             if prop.longest_hop_estimate_m is not None:
                 est_err.append(prop.longest_hop_estimate_m / ao.evaluate(scn, t.chain).d_max_m - 1.0)
-            side = lateral_offset(scn, y)
             if abs(side) > 2.0:
-                detours += 1
-                side1 += np.sign(lateral_offset(scn, prop.relays[0])) == np.sign(side)
                 side_best += np.sign(lateral_offset(scn, prop.relays[int(np.argmin(errs))])) == np.sign(side)
-        top1, best, straight = map(np.array, (top1, best, straight))
+        best, straight = map(np.array, (best, straight))
         k = provider.model.config.hypotheses
         print(f"\n{split}: {len(teachers)} maps with a {args.teachers} teacher, K = {k} hypotheses")
-        print(f"  relay RMSE (mean over maps): top-1 {top1.mean():.2f} m, best of {k} {best.mean():.2f} m, "
-              f"straight chain {straight.mean():.2f} m")
-        print(f"  top-1 better than the straight chain on {int(np.sum(top1 < straight))}/{len(top1)} maps")
-        print(f"  blocked hops of the raw chains: top-1 {sum(blocked1)}, straight chain {sum(blocked_s)}")
+        print(f"  relay RMSE (mean over maps): best of {k} {best.mean():.2f} m, straight chain {straight.mean():.2f} m; "
+              f"blocked hops of the straight chain {sum(blocked_s)}")
+        for name in orders:
+            e = np.array(top1[name])
+            print(f"  top-1 in the {name}: RMSE {e.mean():.2f} m, better than the straight chain on "
+                  f"{int(np.sum(e < straight))}/{len(e)} maps, blocked hops {sum(blocked1[name])}"
+                  + (f", on the teacher's detour side {side1[name]}/{detours}" if detours else ""))
         if detours:
-            print(f"  detour side (maps whose teacher leaves the line by > 2 m: {detours}): top-1 on the "
-                  f"teacher's side {side1}/{detours}, best hypothesis {side_best}/{detours}")
+            print(f"  detour side (maps whose teacher leaves the line by > 2 m: {detours}): best hypothesis "
+                  f"{side_best}/{detours}")
         if est_err:
             e = np.array(est_err)
             print(f"  longest-hop estimate vs the teacher's: median {np.median(e):+.3f}, "

@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import ast
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import arm2air_opt as ao
+
+# The property tests draw the same examples on every run, so that a test run (and CI) is
+# repeatable; HYPOTHESIS_PROFILE=explore draws fresh ones to look for new failures.
+settings.register_profile("repeatable", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 
 def wall_scenario(relays: int = 7, **changes) -> ao.Scenario:

@@ -129,6 +129,40 @@ def test_inferred_assignment_holds_both_ends_of_every_hop():
     assert ao.infer_assignment(prob, ao.straight_chain(scn)) is None      # the straight line crosses the wall
 
 
+def _box_problem(lo, hi, chain) -> ao.CorridorProblem:
+    """A corridor model of the given boxes (every hop may use every box) for ``chain``."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    corridors = ao.corridors_from_boxes(lo, hi)
+    chain = np.asarray(chain, float)
+    return ao.CorridorProblem(gateway=chain[0], target=chain[-1], n_relays=len(chain) - 2, A=corridors.A,
+                              b=corridors.b, adjacent=corridors.adjacent,
+                              allowed=np.ones((len(chain) - 1, len(lo)), bool), lo=lo.min(axis=0),
+                              hi=hi.max(axis=0), region_lo=lo, region_hi=hi, r_max=100.0)
+
+
+def test_the_repair_gives_consecutive_hops_regions_that_meet():
+    """Hop by hop, the middle hop would take the short box 3 (most slack), which meets neither
+    neighbour's box: no relay could stand in both, so the polish would be infeasible. The
+    repair takes box 1 there (less slack, but it meets boxes 0 and 2)."""
+    lo = [[0, -5, 0], [3, -0.05, 0], [5.5, -5, 0], [4.7, -5, 0]]
+    hi = [[4, 5, 10], [7, 0.05, 10], [10, 5, 10], [5.1, 5, 10]]
+    chain = [[0.5, 0, 5], [4.8, 0, 5], [5.0, 0, 5], [9.5, 0, 5]]
+    prob = _box_problem(lo, hi, chain)
+
+    def slack(point, box):      # how far inside the box (negative: outside)
+        return min(np.min(np.subtract(point, lo[box])), np.min(np.subtract(hi[box], point)))
+
+    hop_by_hop = [max(range(4), key=lambda r: min(slack(p, r), slack(q, r))) for p, q in zip(chain[:-1], chain[1:])]
+    assert hop_by_hop == [0, 3, 2] and not prob.adjacent[0, 3]      # the trap is real
+    repaired = ao.nearest_assignment(prob, chain)
+    assert repaired.tolist() == [0, 1, 2]
+    assert all(prob.adjacent[a, b] for a, b in zip(repaired[:-1], repaired[1:]))
+    # a chain inside its regions keeps the hop-by-hop choice (the most slack per hop)
+    inside = [[0.5, 0, 5], [3.5, 0.0, 5], [6.0, 0, 5], [9.5, 0, 5]]
+    assert ao.nearest_assignment(_box_problem(lo, hi, inside), inside).tolist() == \
+        ao.infer_assignment(_box_problem(lo, hi, inside), inside).tolist()
+
+
 def test_unreachable_hops_come_back_infeasible_with_a_reason():
     scn = wall_scenario()
     _, prob = _problem(scn)
@@ -313,3 +347,54 @@ def test_the_fast_path_takes_a_mixed_integer_chain_as_it_is():
     assert fast.feasible, fast.message
     assert "mi" not in fast.solver                      # no mixed-integer solve was needed
     assert fast.metrics.d_max_m == pytest.approx(certified.solver["mi_longest_hop_m"], rel=1e-4)
+
+
+def test_micp_keeps_time_for_the_polish_of_a_timed_out_incumbent(monkeypatch):
+    """The backend gets the budget less a reserve for the polish, so that the incumbent of a
+    backend that runs to its limit (which knows no pairwise separation) is still polished
+    and verified, not refused at the deadline."""
+    from dataclasses import replace as with_fields
+
+    from arm2air_opt import _context
+
+    scn = wall_scenario()
+    exact = ao.solve_corridor_problem(ao.build_corridor_problem(scn, ao.free_space_corridors(scn)), "scip",
+                                      time_limit=60)
+    limits = []
+
+    def runs_to_its_limit(problem, backend, *, form, time_limit, options=None):
+        limits.append(time_limit)
+        return with_fields(exact, status=ao.Status.TIMEOUT, message="time limit reached")
+
+    monkeypatch.setattr(_context, "solve_corridor_problem", runs_to_its_limit)
+    res = ao.solve(scn, method="micp", time_limit=5.0)
+    assert limits and limits[0] <= 0.9 * 5.0 + 1e-9          # the reserve was kept
+    assert res.status is ao.Status.FEASIBLE and res.solver["nlp_solves"] == 1 and "ran_out_in" not in res.solver
+    assert res.solver["certified"] is False and "time limit reached" in res.message
+
+
+def test_the_repair_is_the_cheapest_sequence_of_meeting_regions():
+    """Against enumeration on random box sets: the repair's regions meet from hop to hop and
+    cost no more than any sequence that does (violation weighs _VIOLATION_WEIGHT per metre,
+    slack inside earns one)."""
+    from arm2air_opt._corridor_model import _VIOLATION_WEIGHT, _hop_slack
+
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(40):
+        lo = rng.uniform(0, 8, size=(6, 3))
+        hi = lo + rng.uniform(1, 5, size=(6, 3))
+        chain = rng.uniform(0, 10, size=(5, 3))
+        prob = _box_problem(lo, hi, chain)
+        slack = _hop_slack(prob, chain)
+        cost = np.where(slack >= 0, -slack, -_VIOLATION_WEIGHT * slack)
+        meeting = [seq for seq in itertools.product(range(6), repeat=prob.n_hops)
+                   if all(prob.adjacent[a, b] for a, b in zip(seq[:-1], seq[1:]))]
+        if not meeting:
+            continue
+        checked += 1
+        cheapest = min(sum(cost[h, r] for h, r in enumerate(seq)) for seq in meeting)
+        repaired = ao.nearest_assignment(prob, chain)
+        assert all(prob.adjacent[a, b] for a, b in zip(repaired[:-1], repaired[1:]))
+        assert sum(cost[h, r] for h, r in enumerate(repaired)) <= cheapest + 1e-9
+    assert checked >= 20

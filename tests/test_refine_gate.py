@@ -146,3 +146,33 @@ def test_refine_options_check_the_slacks():
         ao.RefineOptions(learned_slack=2.0)
     with pytest.raises(ao.InputError, match="quality_slack"):
         ao.RefineOptions(quality_slack="3 %")
+
+
+def test_the_geometric_order_puts_a_chain_inside_the_free_regions_first():
+    """The straight chain through the wall has the shorter hops, but the chain around it lies
+    inside the free regions: with the violation weighed, it comes first."""
+    from conftest import detour_chain
+
+    scn = wall_scenario()
+    problem = ao.build_corridor_problem(scn, ao.free_space_corridors(scn))
+    around, through = detour_chain(scn), ao.straight_chain(scn)
+    assert ao.repair_violation_m(problem, around) == 0.0
+    assert ao.repair_violation_m(problem, through) > 1.0          # the wall is 10 m thick
+    # the straight chain is the shorter: by its hops alone it would come first
+    assert ao.geometric_order(problem, [around, through], 0.0).tolist() == [1, 0]
+    assert ao.geometric_order(problem, [around, through], 0.3).tolist() == [0, 1]
+    # ties keep the start's own rank
+    assert ao.geometric_order(problem, [around, around, through], 0.3).tolist() == [0, 1, 2]
+
+
+def test_the_pipeline_polishes_proposals_in_geometric_order_unless_told_not_to(wall_optimum):
+    scn, cert = wall_optimum
+    start = _Ranked(ao.straight_chain(scn)[1:-1], cert.chain[1:-1], None)   # through the wall, ranked first
+    res = ao.solve(scn, warm_start=start, time_limit=60)
+    assert res.solver["proposal_order"] == [1, 0]
+    kept = ao.solve(scn, warm_start=start, time_limit=60, options=ao.RefineOptions(rank_violation_weight=None))
+    assert "proposal_order" not in kept.solver
+    for bad in (-0.1, float("inf"), True, "0.3"):
+        with pytest.raises(ao.InputError) as err:
+            ao.RefineOptions(rank_violation_weight=bad)
+        assert err.value.field == "rank_violation_weight"

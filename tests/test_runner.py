@@ -1,7 +1,7 @@
 """The study runner: a study killed with SIGKILL resumes without losing or doubling a row, a
 torn row is dropped and redone, a segfault, an exception and a hang become rows, other
-options make new rows, every executor (in this process, local workers, Ray) gives the same
-rows, and the OMPL export goes through OMPL's own script into its database."""
+options or other code make new rows, every executor (in this process, local workers, Ray)
+gives the same rows, and the OMPL export goes through OMPL's own script into its database."""
 
 from __future__ import annotations
 
@@ -54,6 +54,39 @@ def _workers_of(pid: int) -> list[int]:
         if b"studies._worker" in argv and argv[-2:-1] == [str(pid).encode()] and state != "Z":
             found.append(int(entry.name))
     return found
+
+
+def test_a_rerun_after_a_change_to_the_code_computes_new_rows(tmp_path, monkeypatch):
+    import studies._runs as runs
+
+    first = run_tasks(probe_tasks(2, sleep_s=0.0), tmp_path, executor="inline")
+    monkeypatch.setattr(runs, "code_digest", lambda: "other code")
+    again = run_tasks(probe_tasks(2, sleep_s=0.0), tmp_path, executor="inline")
+    assert not {r["id"] for r in again} & {r["id"] for r in first}
+    assert {r["options_key"] for r in again} == {r["options_key"] for r in first}   # same options, new code
+    assert len(_lines(tmp_path)) == 8                                               # the old rows are kept
+
+
+def test_the_code_digest_follows_the_packages_files_and_not_their_caches(tmp_path, monkeypatch):
+    import studies._runs as runs
+
+    package = tmp_path / "digestpkg"
+    (package / "__pycache__").mkdir(parents=True)
+    (package / "__init__.py").write_text("X = 1\n")
+    (package / "data.json").write_text("{}")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(runs, "_CODE_PACKAGES", ("digestpkg",))
+    digest = runs.code_digest.__wrapped__           # uncached: each call reads the files
+    before = digest()
+    assert len(before) == 16 and digest() == before
+    (package / "__pycache__" / "__init__.cpython-311.pyc").write_bytes(b"compiled")
+    assert digest() == before                       # a cache is not code
+    (package / "data.json").write_text('{"k": 1}')
+    assert digest() != before                       # shipped data is
+    (package / "data.json").write_text("{}")
+    assert digest() == before
+    (package / "__init__.py").write_text("X = 2\n")
+    assert digest() != before
 
 
 def test_a_study_killed_mid_run_resumes_without_losing_or_doubling_rows(tmp_path):

@@ -181,12 +181,15 @@ def _field(path) -> str:
 # A change to the geometry can put an endpoint inside a building or outside the workspace:
 # the error then names the endpoint, not the changed key.
 _MOVES_ENDPOINTS = {"buildings", "workspace", "altitude", "clearance_m", "r_max"}
+# Fields that bound each other: the altitude band must lie within the workspace heights, so a
+# change to either can be refused by the check that names the other (the message gives both).
+_BOUND_EACH_OTHER = {("workspace", "altitude"), ("altitude", "workspace")}
 
 
 def _names_the_change(path, named: str) -> bool:
     """Does an error naming ``named`` point at the change at ``path``? The changed key, a key
-    inside or above it, a sibling of the same object (a box's max when its min changed), or
-    an endpoint that changed geometry now conflicts with."""
+    inside or above it, a sibling of the same object (a box's max when its min changed), a
+    field the changed one bounds, or an endpoint that changed geometry now conflicts with."""
     changed = _field(path)
     if named.startswith(changed) or changed.startswith(named):
         return True
@@ -195,6 +198,8 @@ def _names_the_change(path, named: str) -> bool:
         keys.pop()
     owner = _field(keys[:-1])
     if owner and named.startswith(owner + "."):
+        return True
+    if (path[0], named.split(".")[0].split("[")[0]) in _BOUND_EACH_OTHER:
         return True
     return named in ("gateway", "target") and path[0] in _MOVES_ENDPOINTS
 

@@ -65,6 +65,17 @@ def test_tune_refine_chooses_a_slack_and_resumes(tmp_path):
     assert again.returncode == 0 and len(list(csv.DictReader((tmp_path / "results.csv").open()))) == 4
 
 
+def test_tune_rank_prints_each_order_and_adopts_a_weight(tmp_path):
+    cmd = [sys.executable, "-m", "studies.tune_rank", "--maps", "2", "--weights", "0,0.3", "--workers", "1",
+           "--out", str(tmp_path)]
+    run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    rows = list(csv.DictReader((tmp_path / "summary.csv").open()))
+    assert [r["order"] for r in rows] == ["score head", "geometric, weight 0", "geometric, weight 0.3"]
+    assert all(r["maps"] == "2" and float(r["top1_rmse_m"]) > 0 for r in rows)
+    assert "adopted: rank_violation_weight = " in run.stdout and (tmp_path / "run.json").exists()
+
+
 def test_tune_refine_adopts_the_fewest_searches_then_the_smallest_slack():
     from studies.tune_refine import choose
 

@@ -47,14 +47,16 @@ def test_gcs_keeps_drake_quiet_unless_verbose(capfd, downtown_problem):
     try:
         ao.solve_corridor_problem(downtown_problem, "gcs", time_limit=0.5)
         quiet = capfd.readouterr().err
-        ao.solve_corridor_problem(downtown_problem, "gcs", time_limit=0.5, options={"verbose": True})
+        verbose = ao.solve_corridor_problem(downtown_problem, "gcs", time_limit=0.5, options={"verbose": True})
         loud = capfd.readouterr().err
     finally:
         root.removeHandler(handler)
     assert "Clarabel" not in quiet and "GCS" not in quiet, quiet
     assert logging.getLogger("drake").level == before                 # restored after each call
-    if "took the whole" not in loud:                                   # the relaxation ran: Drake spoke
-        assert "Clarabel" in loud or "GCS" in loud, loud
+    # The relaxation ran (Drake spoke) unless building the graph took the whole limit, which
+    # the solution's message says (on a loaded machine it does; stderr is then empty).
+    if "took the whole" not in verbose.message:
+        assert "Clarabel" in loud or "GCS" in loud, (verbose.message, loud)
 
 
 _CHILD = """
