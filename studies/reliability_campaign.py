@@ -2,7 +2,11 @@
 each in its own process, judged by an independent checker.
 
     python -m studies.reliability_campaign [--quick] [--methods arm2air,micp] [--time-limit 10]
-                                           [--out runs/reliability]
+                                           [--seeds 2] [--out runs/reliability]
+
+Generated maps: every family at scales 1, 3 and 6 with 3, 7 and 12 relays, one map per seed
+(``--seeds``: how many seeds, 101, 202, ...); the shipped cities with 5 and 7 relays. Rows are
+keyed by map, method and time limit, so runs at another ``--time-limit`` add to the same store.
 
 For every solve it records how the process ended (a crash is a signal or an abort code), the
 Result's status, whether a chain claimed feasible passes an independent check, and the
@@ -69,10 +73,10 @@ def independent_check(scn: ao.Scenario, chain: np.ndarray) -> list[str]:
     return found
 
 
-def _maps(quick: bool):
+def _maps(quick: bool, n_seeds: int = 2):
     scales = (1.0, 3.0) if quick else (1.0, 3.0, 6.0)
     relays = (5,) if quick else (3, 7, 12)
-    seeds = (101,) if quick else (101, 202)
+    seeds = (101,) if quick else tuple(101 * (k + 1) for k in range(n_seeds))
     for family, scale, n, seed in itertools.product(FAMILIES, scales, relays, seeds):
         yield f"{family}-s{scale:g}-n{n}-{seed}", dict(family=family, seed=seed, relays=n, scale_h=scale,
                                                         scale_v=max(1.0, 2.0 * scale / 3.0))
@@ -105,8 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="a few maps (CI)")
     p.add_argument("--methods", default="arm2air,micp")
     p.add_argument("--time-limit", type=float, default=10.0)
+    p.add_argument("--seeds", type=int, default=2, help="seeds per generated map kind (not with --quick)")
     p.add_argument("--out", type=Path, default=Path("runs/reliability"))
     args = p.parse_args(argv)
+    if args.seeds < 1:
+        p.error(f"--seeds: {args.seeds} must be at least 1")
     methods = [m for m in args.methods.split(",") if m]
     args.out.mkdir(parents=True, exist_ok=True)
     store = args.out / "results.jsonl"
@@ -119,9 +126,9 @@ def main(argv: list[str] | None = None) -> int:
             except (json.JSONDecodeError, KeyError):
                 continue                   # a torn last line: the solve is redone
     rows = list(done.values())
-    for name, spec in _maps(args.quick):
-        if (name, "-", args.time_limit) in done:
-            continue
+    for name, spec in _maps(args.quick, args.seeds):
+        if any(m == name and method == "-" for m, method, _ in done):
+            continue                       # not drawn: at no time limit
         try:
             scn = _scenario(spec)
         except ao.InputError as exc:       # a map that cannot be drawn is a row too

@@ -48,3 +48,13 @@ def test_the_quick_campaign_runs_and_finds_no_crash(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["crashes"] == 0 and summary["rejected_by_independent_check"] == 0
     assert summary["solves"] == 18 and np.isfinite(summary["max_overrun_s"])
+
+
+def test_more_seeds_draw_more_generated_maps_and_the_same_cities():
+    from studies.reliability_campaign import _maps
+    two, four = dict(_maps(False, 2)), dict(_maps(False, 4))
+    assert set(two) < set(four)
+    generated = [spec for spec in four.values() if "family" in spec]
+    assert sorted({spec["seed"] for spec in generated}) == [101, 202, 303, 404]
+    assert len(generated) == 4 * 3 * 3 * 4                     # families x scales x relay counts x seeds
+    assert {k for k in four if "family" not in four[k]} == {k for k in two if "family" not in two[k]}
