@@ -198,7 +198,9 @@ class TransferPlatform(nn.Module):
         keep = torch.cat([
             torch.ones(b, 1, dtype=torch.bool, device=dev), keep_pts, keep_skel, batch.relay_valid,
         ], dim=1)                                                               # (B, T)
-        h = self.encoder(tokens, src_key_padding_mask=~keep)                    # (B, T, d)
+        # Without a mask where nothing is masked (a single scenario, as in propose): the mask
+        # check's first call imports torch's symbolic-shapes module (0.6 s in a fresh process).
+        h = self.encoder(tokens, src_key_padding_mask=None if bool(keep.all()) else ~keep)   # (B, T, d)
         k = c.hypotheses
         offset = 2.0 * torch.tanh(self.head(h[:, -nb:]))                        # (B, Nb, 3K)
         offset = offset.view(b, nb, k, 3).transpose(1, 2)                       # (B, K, Nb, 3)

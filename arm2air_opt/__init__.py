@@ -31,8 +31,8 @@ from ._nlp import NLPSolution, NLPWeights, RefinementNLP, refinement_nlp
 from ._context import Candidate, RefineOptions, SolveContext, better
 from ._methods import METHOD_ENTRY_POINT_GROUP, MethodSpec, get_method, methods, register_method
 from ._refine import solve
-from ._warmstart import (ENTRY_POINT_GROUP, ChainStart, CoarseChainStart, Proposals, StraightLineStart, WarmStart,
-                         default_warm_start)
+from ._warmstart import (COLD_LOAD_ALLOWANCE_S, ENTRY_POINT_GROUP, ChainStart, CoarseChainStart, Proposals,
+                         StraightLineStart, WarmStart, default_warm_start, default_warm_start_loaded)
 from ._detour_bound import detour_bound
 from ._metrics import (LENGTH_TOL_M, RATE_RTOL, Metrics, MetricsBatch, as_chain, evaluate, evaluate_many, straight_chain,
                        straight_line_bound)
@@ -74,5 +74,5 @@ __all__ = [
     "Candidate", "METHOD_ENTRY_POINT_GROUP", "MethodSpec", "SolveContext", "better", "get_method", "methods",
     "register_method",
     "ENTRY_POINT_GROUP", "ChainStart", "CoarseChainStart", "Proposals", "StraightLineStart", "WarmStart",
-    "default_warm_start",
+    "default_warm_start", "default_warm_start_loaded", "COLD_LOAD_ALLOWANCE_S",
 ]

@@ -192,6 +192,9 @@ def _evaluate(args) -> int:
     return 1 if args.check and not metrics.feasible else 0
 
 
+_DEFAULT_START_METHODS = ("arm2air", "nlp")     # the methods that take the default warm start
+
+
 def _solve(args) -> int:
     from ._refine import solve
     from ._warmstart import ChainStart
@@ -206,6 +209,12 @@ def _solve(args) -> int:
 
         logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
         logging.getLogger("arm2air_opt").setLevel(logging.DEBUG)
+    if warm is None and args.method in _DEFAULT_START_METHODS:
+        # The default start's first load (imports, seconds) is the process's start-up, as the
+        # other imports are; --time-limit is then the solve's own.
+        from ._warmstart import default_warm_start
+
+        default_warm_start()
     result = solve(scn, prior=prior, warm_start=warm, method=args.method, backend=args.backend,
                    time_limit=args.time_limit, rng=args.seed)
     result.to_json(args.out)

@@ -26,7 +26,8 @@ from ._mi_backends import BACKENDS, CorridorSolution, solve_corridor_problem
 from ._nlp import NLPSolution, NLPWeights, refinement_nlp
 from ._result import Result, Status
 from ._scenario import Scenario
-from ._warmstart import CoarseChainStart, Proposals, default_warm_start, propose_all
+from ._warmstart import (COLD_LOAD_ALLOWANCE_S, CoarseChainStart, Proposals, default_warm_start,
+                         default_warm_start_loaded, propose_all)
 
 if TYPE_CHECKING:
     from ._warmstart import WarmStart
@@ -212,10 +213,21 @@ class SolveContext:
         """The caller's warm start (default: the registered best start), proposed once. A
         default start that cannot serve this scenario (a learned model made for fewer relays,
         say) gives way to the coarse grid chain, and ``solver["warm_start_fallback"]`` says
-        why; a start the caller gave is the caller's to fix, so its errors are raised."""
+        why; a start the caller gave is the caller's to fix, so its errors are raised. So does
+        a default start not yet loaded in this process when less than ``COLD_LOAD_ALLOWANCE_S``
+        is left: the first load (imports) cannot keep a deadline."""
         if self._warm is None:
             with self.timed("warm_start"):
-                start = self._warm_start if self._warm_start is not None else default_warm_start()
+                if self._warm_start is not None:
+                    start = self._warm_start
+                elif not default_warm_start_loaded() and self.left() < COLD_LOAD_ALLOWANCE_S:
+                    # Its first load cannot be interrupted and would overrun the deadline.
+                    start = CoarseChainStart()
+                    self.solver["warm_start_fallback"] = (
+                        f"the default start is not loaded in this process and {max(self.left(), 0):.2f} s are "
+                        f"left (its first load takes seconds; ao.default_warm_start() loads it beforehand)")
+                else:
+                    start = default_warm_start()
                 try:
                     self._warm = propose_all(start, self.scenario)
                 except Exception as exc:

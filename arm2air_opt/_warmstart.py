@@ -25,7 +25,7 @@ from ._metrics import as_chain, straight_chain
 from ._scenario import Scenario
 
 __all__ = ["WarmStart", "Proposals", "StraightLineStart", "CoarseChainStart", "ChainStart", "default_warm_start",
-           "propose_relays", "propose_all", "ENTRY_POINT_GROUP"]
+           "default_warm_start_loaded", "propose_relays", "propose_all", "ENTRY_POINT_GROUP", "COLD_LOAD_ALLOWANCE_S"]
 
 ENTRY_POINT_GROUP = "arm2air_opt.warm_starts"
 
@@ -113,12 +113,29 @@ def propose_all(warm_start, scenario: Scenario) -> Proposals:
     return Proposals(relays, tuple(str(x) for x in got.labels), None if est is None else float(est))
 
 
+# A provider's first load in a process imports its libraries (the learned start: torch, about
+# 2 s on two cores), which no deadline can interrupt; later loads read a checkpoint (ms).
+COLD_LOAD_ALLOWANCE_S = 3.0
+_loaded_once = False
+
+
 def default_warm_start() -> WarmStart:
     """The best start available: the first registered provider that loads, else the
     coarse chain."""
+    global _loaded_once
     for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
         try:
-            return ep.load()()
+            start = ep.load()()
         except Exception as exc:  # a broken optional provider must not break solve()
             warnings.warn(f"warm start {ep.name!r} unavailable ({exc}); trying the next", RuntimeWarning, stacklevel=2)
+            continue
+        _loaded_once = True
+        return start
+    _loaded_once = True
     return CoarseChainStart()
+
+
+def default_warm_start_loaded() -> bool:
+    """Whether ``default_warm_start()`` has run in this process, so that calling it again
+    costs milliseconds, not the first load's imports (see ``COLD_LOAD_ALLOWANCE_S``)."""
+    return _loaded_once

@@ -76,3 +76,52 @@ def test_solve_uses_the_fallback_when_the_provider_is_broken(monkeypatch):
     # nlp polishes the start alone: from the coarse chain it reaches a verified chain
     assert res.feasible, res.message
     assert "warm_start" in res.timings_s
+
+
+def _cold_registry(monkeypatch) -> list:
+    """A default start not yet loaded in this process; the list records its loads."""
+    loads: list = []
+
+    def load():
+        loads.append(1)
+        return ao.StraightLineStart()
+
+    monkeypatch.setattr(_warmstart, "_loaded_once", False)
+    monkeypatch.setattr("arm2air_opt._context.default_warm_start", load)
+    return loads
+
+
+def test_a_cold_default_start_is_not_loaded_when_less_than_its_allowance_is_left(monkeypatch):
+    loads = _cold_registry(monkeypatch)
+    res = ao.solve(wall_scenario(), method="nlp", time_limit=ao.COLD_LOAD_ALLOWANCE_S / 2)
+    assert loads == []
+    assert "not loaded in this process" in res.solver["warm_start_fallback"], res.solver
+    assert res.solver["warm_start"] == ao.CoarseChainStart.name
+    assert res.feasible
+
+
+def test_a_cold_default_start_is_loaded_when_the_limit_allows_it(monkeypatch):
+    loads = _cold_registry(monkeypatch)
+    res = ao.solve(wall_scenario(), method="nlp", time_limit=60)
+    assert loads == [1]
+    assert "warm_start_fallback" not in res.solver
+
+
+def test_the_default_start_counts_as_loaded_once_default_warm_start_ran(monkeypatch):
+    monkeypatch.setattr(_warmstart, "_loaded_once", False)
+    _registry(monkeypatch)                     # nothing registered: the coarse chain
+    assert not ao.default_warm_start_loaded()
+    assert isinstance(ao.default_warm_start(), ao.CoarseChainStart)
+    assert ao.default_warm_start_loaded()
+
+
+def test_the_cli_loads_the_default_start_before_the_solve_clock(monkeypatch, tmp_path):
+    from arm2air_opt._cli import main as cli
+
+    monkeypatch.setattr(_warmstart, "_loaded_once", False)
+    _registry(monkeypatch)
+    scn_path = ao.save_scenario(wall_scenario(), tmp_path / "wall.json")
+    out = tmp_path / "r.json"
+    assert cli(["solve", str(scn_path), "--method", "nlp", "--time-limit", "1", "--out", str(out)]) == 0
+    assert "warm_start_fallback" not in ao.Result.load(out).solver
+    assert ao.default_warm_start_loaded()
