@@ -1,7 +1,7 @@
 """Paths no other test ran: the verifier's messages, the coarse chain's failures, the prior
 of ``solve``, Result files of every status, the ``solve`` command's exit codes and
 verbosity, ``import-cityjson`` on Delft, and scenarios built by hand (bare parts as
-buildings, the default channel, endpoints inside the clearance)."""
+buildings, the default channel, endpoints inside the clearance), narrow streets at scale 1."""
 
 from __future__ import annotations
 
@@ -379,3 +379,20 @@ def test_an_endpoint_inside_the_clearance_is_refused_and_just_outside_accepted()
     ends = point + rng.normal(size=(500, 3)) * rng.uniform(0.01, 13.5, size=(500, 1))
     blocked, _ = ao.segments_blocked(np.repeat(point[None], 500, axis=0), ends, lax.obstacles, ao.LOS_TOL_M - c)
     assert len(blocked) == 500
+
+
+@pytest.mark.parametrize("family,seed,changes", [
+    ("downtown", 79652447, {"relays": 5, "scale_h": 1.0}),
+    ("highclutter", 32679959, {"relays": 5, "scale_h": 1.0, "scale_v": 4.0}),
+])
+def test_narrow_streets_at_scale_1_stay_open_with_the_scaled_clearance(family, seed, changes):
+    # The maps whose streets a fixed 0.25 m margin closed: solve said failed (empty message)
+    # and micp infeasible though a verified chain existed. The clearance now scales with the
+    # map, the corridors use it exactly, and both methods return a chain the verifier accepts.
+    scn = ao.generate_city(family, seed, **changes)
+    assert scn.clearance_m < 0.25
+    for method in ("arm2air", "micp"):
+        res = ao.solve(scn, method=method, time_limit=60)
+        assert res.feasible, (method, res.status, res.message)
+        assert ao.evaluate(scn, res.chain).feasible
+    assert res.status is ao.Status.OPTIMAL
