@@ -88,7 +88,11 @@ def main(argv: list[str] | None = None) -> int:
                 side_best += np.sign(lateral_offset(scn, prop.relays[int(np.argmin(errs))])) == np.sign(side)
         best, straight = map(np.array, (best, straight))
         k = provider.model.config.hypotheses
-        print(f"\n{split}: {len(teachers)} maps with a {args.teachers} teacher, K = {k} hypotheses")
+        # A teacher is the certified optimum only where its solve finished in the teachers'
+        # time limit; on a slow or busy machine some are not, and the figures below mean less.
+        certified = sum(bool(t.info.get("certified")) for t in teachers)
+        print(f"\n{split}: {len(teachers)} maps with a {args.teachers} teacher ({certified} certified optimal), "
+              f"K = {k} hypotheses")
         print(f"  relay RMSE (mean over maps): best of {k} {best.mean():.2f} m, straight chain {straight.mean():.2f} m; "
               f"blocked hops of the straight chain {sum(blocked_s)}")
         for name in orders:
