@@ -113,8 +113,10 @@ def propose_all(warm_start, scenario: Scenario) -> Proposals:
     return Proposals(relays, tuple(str(x) for x in got.labels), None if est is None else float(est))
 
 
-# A provider's first load in a process imports its libraries (the learned start: torch, about
-# 2 s on two cores), which no deadline can interrupt; later loads read a checkpoint (ms).
+# A provider's first load in a process imports its libraries, which no deadline can interrupt
+# (the learned start, mostly torch's import: 1.6-2.1 s in three fresh processes on this
+# project's two-core machine); later calls take ms (the entry points' scan, the provider's
+# cache). The allowance leaves room above that for a slower machine.
 COLD_LOAD_ALLOWANCE_S = 3.0
 _loaded_once = False
 

@@ -391,8 +391,8 @@ def test_narrow_streets_at_scale_1_stay_open_with_the_scaled_clearance(family, s
     # map, the corridors use it exactly, and both methods return a chain the verifier accepts.
     scn = ao.generate_city(family, seed, **changes)
     assert scn.clearance_m < 0.25
-    for method in ("arm2air", "micp"):
-        res = ao.solve(scn, method=method, time_limit=60)
+    results = {method: ao.solve(scn, method=method, time_limit=60) for method in ("arm2air", "micp")}
+    for method, res in results.items():
         assert res.feasible, (method, res.status, res.message)
         assert ao.evaluate(scn, res.chain).feasible
-    assert res.status is ao.Status.OPTIMAL
+    assert results["micp"].status is ao.Status.OPTIMAL     # the corridor model is feasible
