@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
+from ._assignment_bound import AssignmentBound, assignment_bound
 from ._corridor_model import CorridorProblem, build_corridor_problem, nearest_assignment
 from ._corridors import Corridors, free_space_corridors
 from . import _validate as v
@@ -287,6 +288,19 @@ class SolveContext:
         self.solver.setdefault("nlp_status", []).append(sol.return_status)
         relays = sol.relays if sol.relays is not None else start
         return self.verify(label, relays, prior, assignment, sol)
+
+    def assignment_bound(self, assignment: np.ndarray) -> AssignmentBound:
+        """The shortest longest hop any chain with ``assignment`` can have (a cone program,
+        a few ms; see ``_assignment_bound``), and a chain that attains it."""
+        with self.timed("assignment_bound"):
+            return assignment_bound(self.problem, assignment)
+
+    @property
+    def reach_m(self) -> float:
+        """The longest hop a feasible chain may have: range, and the minimum rate."""
+        ch = self.scenario.channel
+        rate = ch.range_for_rate_m(ch.min_rate_bps) if ch.min_rate_bps > 0 else np.inf
+        return float(min(self.scenario.r_max, rate))
 
     def mi(self, problem: CorridorProblem, backend: str, time_limit: float | None = None,
            options: dict | None = None) -> CorridorSolution:

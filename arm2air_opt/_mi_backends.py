@@ -19,6 +19,12 @@ imported gives a status and a message, never an exception.
   stopping at its time (or iteration) limit is ``timeout``; Drake's INFO lines are kept
   off stderr unless the solve is verbose.
 
+``options["cutoff"]`` (the exact backends; metres): only solutions whose longest hop is
+below it are of interest (an upper bound on the longest-hop variable). A backend that finds
+none reports ``infeasible``, "below the cutoff": no assignment of the model has a shorter
+longest hop (for ``highs``, whose polyhedral cones underestimate every hop, this holds for
+the exact cones too). The topology search sets it a useful gain below its best chain.
+
 Solver output (SCIP's and HiGHS's logs, Drake's INFO lines) is shown only when asked:
 ``options["verbose"]``, or by default when the ``arm2air_opt`` logger is enabled for DEBUG
 (``solve --verbose`` on the command line sets it).
@@ -55,10 +61,11 @@ from ._errors import InputError
 from ._isolate import run_in_child
 from ._result import Status
 
-__all__ = ["BACKENDS", "EXACT_BACKENDS", "CorridorSolution", "solve_corridor_problem"]
+__all__ = ["BACKENDS", "CUTOFF_BACKENDS", "EXACT_BACKENDS", "CorridorSolution", "solve_corridor_problem"]
 
 BACKENDS = ("scip", "highs", "drake-bnb", "gcs")
 EXACT_BACKENDS = ("scip", "highs", "drake-bnb")
+CUTOFF_BACKENDS = EXACT_BACKENDS            # the ones that take options["cutoff"]
 # A child that outlives its own time limit by this (+ 5 % of the limit) is killed.
 GRACE_S = 1.0
 # Backends run in a child: the module each needs, and the child's task.
@@ -123,10 +130,19 @@ def _dispatch(problem, backend, form, time_limit, options) -> CorridorSolution:
     if empty:
         return _no_solution(backend, form, Status.INFEASIBLE, start,
                             f"no free region is reachable for hop(s) {empty} with hops of at most r_max")
+    if "cutoff" in options and backend not in CUTOFF_BACKENDS:
+        raise InputError("options", "cutoff", f"is taken by the backends {list(CUTOFF_BACKENDS)}, not {backend!r}")
     try:
         if backend == "gcs":
             return _solve_gcs(problem, time_limit, options, start)
-        return _solve_in_child(problem, to_conic_mip(problem, form), backend, time_limit, options, start)
+        mip = to_conic_mip(problem, form)
+        cutoff = options.pop("cutoff", None)
+        if cutoff is None:
+            return _solve_in_child(problem, mip, backend, time_limit, options, start)
+        ub = mip.ub.copy()
+        ub[mip.d_index] = min(ub[mip.d_index], float(cutoff))
+        sol = _solve_in_child(problem, replace(mip, ub=ub), backend, time_limit, options, start)
+        return sol if sol.relays is not None else replace(sol, message=f"{sol.message} below the cutoff {cutoff:.6g} m")
     except ImportError as exc:
         return _no_solution(backend, form, Status.FAILED, start, f"backend unavailable: {exc}")
     except Exception as exc:  # a backend's own failure becomes a status, as promised

@@ -7,15 +7,19 @@ Methods (by name):
   blend of the two, the coarse grid route and laterally displaced samples; each candidate's
   hops are assigned the free regions that already hold them (or, where a hop lies in none, the
   regions the hops violate least that meet from hop to hop, ``nearest_assignment``) and
-  polished by the NLP; hard constraints decide before the objective. The quality gate stops
-  at the first chain good enough: its bottleneck capacity within ``quality_slack`` of the
+  polished by the NLP from the optimum of the assignment's cone program (``_assignment_bound``:
+  the shortest longest hop with those regions), unless that bound shows the polish cannot
+  beat the best chain so far or cannot be feasible; hard constraints decide before the
+  objective. The quality gate stops at the first chain good enough: its bottleneck capacity within ``quality_slack`` of the
   capacity at a certified lower bound on the longest hop (the straight-line bound, or the
   detour bound around buildings too tall to overfly, see ``_detour_bound``), or within
   ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
   uncertified, and only once every proposal is polished; ``solver["gate"]`` says which).
   When no candidate passes, even after endpoint adjustment of the best one, a topology
   search solves the corridor model restricted to regions near the best chain, the caller's
-  prior and the coarse grid route (their own regions and one ring of neighbours), then
+  prior and the coarse grid route (their own regions and one ring of neighbours), for a
+  longest hop at least ``_MIN_GAIN`` shorter than the best chain's (a cutoff: where there is
+  none the backend proves it from its bound instead of finding the neighbourhood's best), then
   endpoint adjustment re-assigns each hop to the region that now holds it with the most
   room and polishes again while that helps.
 - ``micp``: the corridor model cold, with a named backend (default ``scip``, exact), then
@@ -34,6 +38,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ._assignment_bound import AssignmentBound
 from ._coarse import coarse_chain
 from ._context import Candidate, RefineOptions, SolveContext, better
 from ._corridor_model import geometric_order, infer_assignment, nearest_assignment
@@ -42,7 +47,7 @@ from ._detour_bound import detour_bound
 from ._errors import DeadlineExceeded, InputError, within
 from ._methods import get_method, register_method
 from ._isolate import prestart
-from ._mi_backends import BACKENDS, EXACT_BACKENDS
+from ._mi_backends import BACKENDS, CUTOFF_BACKENDS, EXACT_BACKENDS
 from ._result import Result, Status
 from ._scenario import Scenario
 from ._validate import check_time_limit
@@ -211,9 +216,13 @@ class _Gate:
 
 def arm2air(ctx: SolveContext) -> Result:
     """The paper's refinement: warm-started candidates, polish, topology search when short."""
+    opts = ctx.options
+    if opts.topology_steps and opts.topology_backend in EXACT_BACKENDS:
+        # A topology search may follow: the helper process that runs it starts now (once per
+        # process), so that its imports overlap the corridors and the candidates.
+        prestart()
     if (fail := _no_region_result(ctx)) is not None:
         return fail
-    opts = ctx.options
     if ctx.out_of_time("the warm start"):
         return ctx.result(None)
     proposals = _in_geometric_order(ctx, ctx.warm_proposals())
@@ -244,6 +253,7 @@ def arm2air(ctx: SolveContext) -> Result:
             routed.append(None if chain is None else chain[1:-1])
         return routed[0]
 
+    screen = _Screen(ctx)
     for label, relays in _candidates(ctx.scenario, proposals, prior, opts.lateral_samples, route):
         if ctx.out_of_time("candidates"):
             break
@@ -256,19 +266,27 @@ def arm2air(ctx: SolveContext) -> Result:
             assignment = nearest_assignment(ctx.problem, chain)
             label, repaired = label + " (repaired)", repaired + 1
         tried += 1
-        best = better(best, ctx.polish(label, relays, given, assignment))
+        bound = screen.worth_polishing(assignment, best)
+        if bound is None:
+            if best is None or not best.feasible:      # kept if it happens to verify
+                best = better(best, ctx.verify(label + " (unpolished)", relays, relays, assignment))
+        else:
+            # From the cone program's chain (half the IPOPT iterations), the movement measured
+            # from the candidate's own.
+            start = relays if bound.relays is None else bound.relays
+            best = better(best, ctx.polish(label, start, given if given is not None else relays, assignment))
         # A certified bound may stop at any candidate; the estimate only once every hypothesis
-        # (they come first) is polished: an estimate above the optimum would pass the first fair one (val/000: a
-        # top-1 hypothesis 3 % short passed while hypothesis 2 polished to the optimum).
+        # (they come first) is polished or shown unable to beat the best: an estimate above the
+        # optimum would pass the first fair one (val/000: a top-1 hypothesis 3 % short passed
+        # while hypothesis 2 polished to the optimum).
         if gate.passed_by(best, learned=tried >= len(proposals.relays)):
             break
-        if tried == 1 and opts.topology_steps and opts.topology_backend in EXACT_BACKENDS:
-            prestart()        # a topology search may follow: its child process starts meanwhile
-    ctx.solver["candidates_polished"] = tried
+    ctx.solver["candidates_polished"] = tried - screen.skipped
+    ctx.solver["candidates_screened_out"] = screen.skipped
     ctx.solver["candidates_repaired"] = repaired
     ctx.solver["topology_search"] = False
     if not gate.passed_by(best):
-        best = _adjust(ctx, best)      # a few polishes, where a search costs seconds
+        best = _adjust(ctx, best, screen)      # a few polishes, where a search costs seconds
     if not gate.passed_by(best) and not ctx.out_of_time("candidates"):
         ctx.solver["topology_search"] = True
         # Near the best chain (else the warm start) and the caller's prior, if any. Not the
@@ -288,21 +306,55 @@ def arm2air(ctx: SolveContext) -> Result:
             for base in bases:
                 allowed |= ctx.problem.restrict_near(ctx.corridors, base, window, rings).allowed
             sub = ctx.problem.with_allowed(allowed, f"near prior/best: window {window}, {rings} ring(s)")
-            sol = ctx.mi(sub, opts.topology_backend, options=opts.topology_backend_options)
+            options = dict(opts.topology_backend_options)
+            if best is not None and best.feasible and opts.topology_backend in CUTOFF_BACKENDS:
+                # Only a topology that would gain is of interest: where none exists the MILP
+                # says so from its bound, without searching for the best one (Delft: 0.8 s).
+                options["cutoff"] = (1 - _MIN_GAIN) * best.metrics.d_max_m
+            sol = ctx.mi(sub, opts.topology_backend, options=options)
             if sol.relays is None:
                 continue
+            if (bound := screen.worth_polishing(sol.assignment, best)) is None:
+                break           # the neighbourhood's optimum is a topology already polished, or no better
             label = f"topology search (window {window}, {rings} ring)"
-            found = ctx.polish(label, sol.relays, given, sol.assignment)
+            found = ctx.polish(label, sol.relays if bound.relays is None else bound.relays,
+                               given if given is not None else sol.relays, sol.assignment)
             gained = best is None or not best.feasible or (
                 found.feasible and found.metrics.d_max_m < (1 - _MIN_GAIN) * best.metrics.d_max_m)
             best = better(best, found)
             if gate.passed_by(best) or not gained:
                 break           # good enough, or the neighbourhood holds nothing better
-    best = _adjust(ctx, best)
+    best = _adjust(ctx, best, screen)
     if best is not None:
         ctx.solver["winner"] = best.label
         gate.record(ctx.solver, best)
     return ctx.result(best)
+
+
+class _Screen:
+    """Which assignments are worth a polish, judged by their cone bound (``_assignment_bound``,
+    a few ms against 50-300 ms for a polish): not one polished already, nor one with which no
+    chain stays within reach, nor one with which no chain is shorter in its longest hop than
+    the best verified chain (its polish could not raise the bottleneck; the delay and
+    movement terms weigh far less). ``skipped`` counts the assignments turned away."""
+
+    def __init__(self, ctx: SolveContext):
+        self._ctx = ctx
+        self._polished: set[bytes] = set()
+        self.skipped = 0
+
+    def worth_polishing(self, assignment: np.ndarray, best: Candidate | None) -> AssignmentBound | None:
+        """The assignment's bound when it is worth a polish (then counted as polished), else None."""
+        key = np.asarray(assignment, dtype=np.int64).tobytes()
+        bound = None if key in self._polished else self._ctx.assignment_bound(assignment)
+        d = None if bound is None else bound.longest_hop_m
+        if bound is None or (d is not None and (
+                d > self._ctx.reach_m * (1 + 1e-7)
+                or (best is not None and best.feasible and bound.cannot_beat(best.metrics.d_max_m)))):
+            self.skipped += 1
+            return None
+        self._polished.add(key)
+        return bound
 
 
 def _in_geometric_order(ctx: SolveContext, proposals: Proposals) -> Proposals:
@@ -316,7 +368,7 @@ def _in_geometric_order(ctx: SolveContext, proposals: Proposals) -> Proposals:
     return replace(proposals, relays=proposals.relays[order], labels=tuple(proposals.labels[i] for i in order))
 
 
-def _adjust(ctx: SolveContext, best: Candidate | None) -> Candidate | None:
+def _adjust(ctx: SolveContext, best: Candidate | None, screen: "_Screen") -> Candidate | None:
     """Endpoint adjustment: re-assign each hop to the region that now holds it with the most
     room and polish again, while the assignment changes and the chain improves."""
     if best is None or not best.feasible:
@@ -327,7 +379,10 @@ def _adjust(ctx: SolveContext, best: Candidate | None) -> Candidate | None:
         assignment = infer_assignment(ctx.problem, best.chain)
         if assignment is None or (best.assignment is not None and np.array_equal(assignment, best.assignment)):
             break
-        cand = ctx.polish(best.label + " + adjusted", best.relays, best.prior, assignment)
+        if (bound := screen.worth_polishing(assignment, best)) is None:
+            break
+        cand = ctx.polish(best.label + " + adjusted", best.relays if bound.relays is None else bound.relays,
+                          best.prior if best.prior is not None else best.relays, assignment)
         if better(best, cand) is best:
             break
         best = cand

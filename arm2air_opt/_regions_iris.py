@@ -25,6 +25,10 @@ _IRIS_ITERATIONS = 2
 _IRIS_TERMINATION = 0.05    # relative ellipsoid volume gain that ends a region's rounds
 _IRIS_REPAIR_M = 1e-3       # m: a face this close to separating a part is pulled in without an LP
 _POLYTOPE_PREFILTER = 20.0  # x margin: how far past its box an inflated polytope may reach
+# Iris costs about 0.5 ms per obstacle (Delft: 78 in the domain, 40 ms a call). It is first
+# given the parts within this distance of its seed, then again with every other part its
+# region meets, until it meets none (see ``_grow``).
+_IRIS_NEAR_M = 20.0
 
 
 def _inflated_polytopes(scn: Scenario, margin: float, d_lo, d_hi):
@@ -169,6 +173,31 @@ def _iris_regions(scn, margin, cap, target, rng, sample, deadline=None) -> list[
         keep = gap > 0.0
         return pts[keep], gap[keep]
 
+    part_lo = np.array([vx.min(axis=0) for _, _, vx in parts]).reshape(-1, 3)
+    part_hi = np.array([vx.max(axis=0) for _, _, vx in parts]).reshape(-1, 3)
+
+    def grow(seed) -> tuple[np.ndarray, np.ndarray]:
+        """Iris from ``seed`` with the parts near it, then again with every other part its
+        region meets by more than the repair tolerance, until it meets none: a region free of
+        every part, the same as Iris with all parts gives in 30 of 30 Delft seeds (by volume)
+        at 60-85 % of its time."""
+        box_gap = np.linalg.norm(np.maximum(0.0, np.maximum(part_lo - seed, seed - part_hi)), axis=1)
+        given = box_gap < _IRIS_NEAR_M
+        while True:
+            poly = Iris([obstacles[k] for k in np.flatnonzero(given)], seed, domain, options)
+            a, b = np.asarray(poly.A(), dtype=float), np.asarray(poly.b(), dtype=float)
+            norms = np.linalg.norm(a, axis=1)
+            keep = norms > 1e-12
+            a, b = a[keep] / norms[keep, None], b[keep] / norms[keep]
+            if given.all():
+                return a, b
+            # a part is clear when one face has all its vertices outside (else it may meet)
+            clear = np.max(np.minimum.reduceat(verts @ a.T, first, axis=0) - b, axis=1) >= -_IRIS_REPAIR_M
+            meets = ~given & ~clear
+            if not meets.any():
+                return a, b
+            given |= meets
+
     regions: list[tuple[np.ndarray, np.ndarray]] = []
     uncovered = np.ones(len(sample), dtype=bool)
     ends = np.stack([scn.gateway, scn.target])
@@ -199,13 +228,9 @@ def _iris_regions(scn, margin, cap, target, rng, sample, deadline=None) -> list[
             pts, gap = np.delete(pts, best, axis=0), np.delete(gap, best)
         attempts += 1
         try:
-            poly = Iris(obstacles, seed, domain, options)
+            a, b = grow(seed)
         except RuntimeError:
             continue  # IRIS lost the seed point; the next candidate will do
-        a, b = np.asarray(poly.A(), dtype=float), np.asarray(poly.b(), dtype=float)
-        norms = np.linalg.norm(a, axis=1)
-        keep = norms > 1e-12
-        a, b = a[keep] / norms[keep, None], b[keep] / norms[keep]
         if not np.all(a @ seed <= b + _CONTAIN_TOL):
             continue
         if parts:

@@ -86,6 +86,25 @@ def test_exact_backends_recover_the_hand_computed_wall_detour(backend):
     assert m.hop_los.all() and m.hop_in_range.all()
 
 
+@pytest.mark.parametrize("backend", ["scip", "highs"])
+def test_a_cutoff_below_the_optimum_proves_no_better_chain_and_one_above_keeps_it(backend):
+    scn = wall_scenario()
+    _, prob = _problem(scn)
+    d_opt = _wall_detour_optimum(scn)
+    below = ao.solve_corridor_problem(prob, backend, time_limit=60, options={"cutoff": 0.99 * d_opt})
+    assert below.status is ao.Status.INFEASIBLE and below.relays is None
+    assert "below the cutoff" in below.message
+    above = ao.solve_corridor_problem(prob, backend, time_limit=60, options={"cutoff": 1.01 * d_opt})
+    assert above.status is ao.Status.OPTIMAL, above.message
+    assert above.objective == pytest.approx(d_opt, rel=1e-3)
+
+
+def test_a_cutoff_is_refused_by_the_graph_backend():
+    _, prob = _problem(wall_scenario())
+    with pytest.raises(ao.InputError, match="cutoff"):
+        ao.solve_corridor_problem(prob, "gcs", time_limit=60, options={"cutoff": 10.0})
+
+
 def test_graph_backend_bounds_the_wall_detour_from_below():
     scn = wall_scenario()
     _, prob = _problem(scn)

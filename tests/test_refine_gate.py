@@ -51,7 +51,10 @@ def test_a_true_estimate_lets_the_optimum_pass_without_a_topology_search(wall_op
     assert res.solver["topology_search"] is False and "mi" not in res.solver
     assert res.solver["gate"]["passed_by"] == "learned estimate (uncertified)"
     assert res.solver["winner"].startswith("optimum")
-    assert res.solver["candidates_polished"] == 2          # the far chain first, then the optimum
+    # The optimum first (geometric order); the far chain's regions cannot give a shorter
+    # longest hop (its cone bound), so it is not polished.
+    assert res.solver["proposal_order"] == [1, 0]
+    assert res.solver["candidates_polished"] == 1 and res.solver["candidates_screened_out"] == 1
     assert res.metrics.d_max_m == pytest.approx(cert.metrics.d_max_m, rel=5e-3)
     # the polish trades a little of the longest hop for delay and movement; the straight-line
     # bound is far below the detour: only the estimate could let it pass
@@ -59,15 +62,15 @@ def test_a_true_estimate_lets_the_optimum_pass_without_a_topology_search(wall_op
 
 
 def test_an_estimate_decides_only_once_every_hypothesis_is_polished(wall_optimum):
-    """An estimate above the optimum would pass the first fair chain; the better second
-    hypothesis is polished first and wins."""
+    """An estimate above the optimum would pass the first fair chain; it decides only once
+    every hypothesis is polished or shown unable to beat the best (the far chain's cone bound)."""
     scn, cert = wall_optimum
     start = _Ranked(_far_chain(scn), cert.chain[1:-1], 1.5 * cert.metrics.d_max_m)
     res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
                    options=ao.RefineOptions(learned_slack=0.01, detour_bound=False))
     assert res.feasible, res.message
     assert res.solver["gate"]["passed_by"] == "learned estimate (uncertified)"
-    assert res.solver["candidates_polished"] == 2
+    assert res.solver["candidates_polished"] + res.solver["candidates_screened_out"] == 2
     assert res.solver["winner"].startswith("optimum")
     assert res.metrics.d_max_m == pytest.approx(cert.metrics.d_max_m, rel=5e-3)
 
