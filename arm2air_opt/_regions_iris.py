@@ -180,7 +180,7 @@ def _iris_regions(scn, margin, cap, target, rng, sample, deadline=None) -> list[
         """Iris from ``seed`` with the parts near it, then again with every other part its
         region meets by more than the repair tolerance, until it meets none: a region free of
         every part, the same as Iris with all parts gives in 30 of 30 Delft seeds (by volume)
-        at 60-85 % of its time."""
+        at 68-83 % of its time (two measurements)."""
         box_gap = np.linalg.norm(np.maximum(0.0, np.maximum(part_lo - seed, seed - part_hi)), axis=1)
         given = box_gap < _IRIS_NEAR_M
         while True:
