@@ -123,7 +123,7 @@ class TransformerWarmStart:
         relays = np.stack([to_world(out.normalised[0, k].double().numpy(), feats) for k in order])
         estimate = ao.straight_line_bound(scenario) * float(torch.exp(out.log_ratio[0].double()))
         return ao.Proposals(relays, tuple(f"hypothesis {k} (p {p[k]:.2f})" for k in order),
-                            estimate if np.isfinite(estimate) and estimate > 0 else None)
+                            estimate if np.isfinite(estimate) and estimate > 0 else None, p[order])
 
     def _checked_features(self, scenario: ao.Scenario, prior):
         if not isinstance(scenario, ao.Scenario):

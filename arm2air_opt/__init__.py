@@ -14,8 +14,9 @@ from ._channel import MAX_PATHLOSS_EXPONENT, MIN_MODEL_DISTANCE_M, ChannelModel,
 from ._cities import FAMILIES, SCALE_LIMITS, SPLITS, TARGET_SCALE, generate_city, split_scenarios, split_specs
 from ._cityjson import CityJSONWarning, import_cityjson, shipped_city
 from ._coarse import coarse_chain
-from ._corridor_model import (ConicMIP, CorridorProblem, build_corridor_problem, geometric_order, infer_assignment,
-                             nearest_assignment, repair_violation_m, to_conic_mip)
+from ._assignment_bound import AssignmentBound, assignment_bound
+from ._corridor_model import (ConicMIP, CorridorProblem, build_corridor_problem, geometric_order, hop_assignment,
+                             infer_assignment, nearest_assignment, repair_violation_m, to_conic_mip)
 from ._corridors import (COVERAGE_SAMPLES, COVERAGE_SEED, SOLVER_PAD_M, Corridors, corridors_from_boxes,
                          corridors_from_halfspaces, coverage_sample, free_space_corridors)
 from ._errors import ChainError, InputError, ScenarioError
@@ -30,7 +31,7 @@ from ._mi_backends import BACKENDS, EXACT_BACKENDS, CorridorSolution, solve_corr
 from ._nlp import NLPSolution, NLPWeights, RefinementNLP, refinement_nlp
 from ._context import Candidate, RefineOptions, SolveContext, better
 from ._methods import METHOD_ENTRY_POINT_GROUP, MethodSpec, get_method, methods, register_method
-from ._refine import solve
+from ._refine import proposal_order, solve
 from ._warmstart import (COLD_LOAD_ALLOWANCE_S, ENTRY_POINT_GROUP, ChainStart, CoarseChainStart, Proposals,
                          StraightLineStart, WarmStart, default_warm_start, default_warm_start_loaded)
 from ._detour_bound import detour_bound
@@ -67,9 +68,10 @@ __all__ = [
     "COVERAGE_SAMPLES", "COVERAGE_SEED", "SOLVER_PAD_M", "Corridors", "corridors_from_boxes", "corridors_from_halfspaces",
     "coverage_sample", "free_space_corridors",
     "BACKENDS", "EXACT_BACKENDS", "ConicMIP", "CorridorProblem", "CorridorSolution", "build_corridor_problem",
-    "infer_assignment", "nearest_assignment", "geometric_order", "repair_violation_m", "solve_corridor_problem", "to_conic_mip",
+    "infer_assignment", "nearest_assignment", "hop_assignment", "geometric_order", "repair_violation_m",
+    "solve_corridor_problem", "to_conic_mip", "AssignmentBound", "assignment_bound",
     # refinement NLP, warm starts and solve()
-    "NLPSolution", "NLPWeights", "RefineOptions", "RefinementNLP", "refinement_nlp", "solve",
+    "NLPSolution", "NLPWeights", "RefineOptions", "RefinementNLP", "refinement_nlp", "proposal_order", "solve",
     # the method registry and the context every method works with
     "Candidate", "METHOD_ENTRY_POINT_GROUP", "MethodSpec", "SolveContext", "better", "get_method", "methods",
     "register_method",

@@ -88,8 +88,10 @@ def assignment_bound(problem: CorridorProblem, assignment) -> AssignmentBound:
     cones = [clarabel.NonnegativeConeT(n_linear)] + [clarabel.SecondOrderConeT(4)] * (n + 1)
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    solver = clarabel.DefaultSolver(sp.csc_matrix((3 * n + 1, 3 * n + 1)), q, A, b, cones, settings)
-    sol = solver.solve()
+    try:
+        sol = clarabel.DefaultSolver(sp.csc_matrix((3 * n + 1, 3 * n + 1)), q, A, b, cones, settings).solve()
+    except Exception:       # a solver failure (a Rust panic arrives as an exception): no bound
+        return AssignmentBound(None, None)
     status = str(sol.status)
     if status == "Solved":
         z = np.asarray(sol.x)

@@ -54,12 +54,17 @@ class RefineOptions:
     # of the start is polished. Selected on the validation split by `python -m studies.tune_refine`
     # with the shipped learned start: 0.01 and 0.02 both 30/30 within 1 %, 9 searches (off: 12).
     learned_slack: float | None = 0.01
-    # The warm start's proposals are polished in geometric order: by the longest hop plus this
-    # weight times how far the repair's regions are violated (m; ``geometric_order``), not in
-    # the start's own rank (None: keep it). Selected on the validation split by
-    # `python -m studies.tune_rank` with the shipped learned start (top-1 relay RMSE 3.11 m
-    # there, the score head's rank 3.84 m).
+    # The warm start's proposals are polished in geometric order (``geometric_order``), not in
+    # the start's own rank (None: keep it): by the longest hop, plus this weight times how far
+    # the repair's regions are violated (m), plus ``rank_bound_weight`` times the repaired
+    # assignment's cone bound (m, ``_assignment_bound``), plus ``rank_surprise_weight`` times
+    # -log of the start's probability of the proposal (where it gives one). Selected on the
+    # validation split by `python -m studies.tune_rank` with the shipped learned start and the
+    # certified teachers: top-1 relay RMSE 2.41 m there (0.3 / 0 / 0: 2.61 m; the score
+    # head's rank 3.44 m; the straight chain 3.13 m).
     rank_violation_weight: float | None = 0.3
+    rank_bound_weight: float = 0.5
+    rank_surprise_weight: float = 2.0
     # Whether the gate may use the detour bound besides the straight-line bound (both are
     # certified; the detour bound costs a few ms, once, when a chain misses the other).
     detour_bound: bool = True
@@ -83,9 +88,11 @@ class RefineOptions:
             raise InputError("detour_bound", self.detour_bound, "must be True or False")
         if not isinstance(self.weights, NLPWeights):
             raise InputError("weights", self.weights, "must be an NLPWeights")
-        if self.rank_violation_weight is not None:
+        for name in ("rank_violation_weight", "rank_bound_weight", "rank_surprise_weight"):
+            if getattr(self, name) is None and name == "rank_violation_weight":
+                continue
             try:
-                v.non_negative(self.rank_violation_weight, "rank_violation_weight")
+                v.non_negative(getattr(self, name), name)
             except ScenarioError as exc:        # an option, not a scenario field
                 raise InputError(exc.field, exc.value, exc.problem) from None
         for name in ("quality_slack", "learned_slack"):

@@ -32,7 +32,8 @@ from ._errors import InputError
 from ._scenario import Scenario
 from ._small_lp import OPTIMAL, small_lp
 
-__all__ = ["CorridorProblem", "ConicMIP", "FORMS", "build_corridor_problem", "geometric_order", "infer_assignment",
+__all__ = ["CorridorProblem", "ConicMIP", "FORMS", "build_corridor_problem", "geometric_order", "hop_assignment",
+           "infer_assignment",
            "nearest_assignment", "repair_violation_m"]
 
 FORMS = ("bigm", "hull")
@@ -162,6 +163,16 @@ def nearest_assignment(problem: CorridorProblem, chain: np.ndarray) -> np.ndarra
     return _repair(problem, _hop_slack(problem, chain))
 
 
+def hop_assignment(problem: CorridorProblem, chain: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The regions of the chain's hops (``infer_assignment``) or, where a hop lies in none (a
+    regressed chain never lies exactly in the boxes), the repair (``nearest_assignment``); and
+    whether it is the repair."""
+    assignment = infer_assignment(problem, chain)
+    if assignment is None:
+        return nearest_assignment(problem, chain), True
+    return assignment, False
+
+
 def repair_violation_m(problem: CorridorProblem, chain: np.ndarray) -> float:
     """How far (m) the chain's hop endpoints lie outside the regions its repair assigns
     (``nearest_assignment``), summed over the hops: 0 for a chain inside its regions."""
@@ -198,14 +209,23 @@ def _repair(problem: CorridorProblem, hop_slack: np.ndarray) -> np.ndarray:
     return np.array(path[::-1], dtype=best.dtype)
 
 
-def geometric_order(problem: CorridorProblem, chains, violation_weight: float) -> np.ndarray:
+def geometric_order(problem: CorridorProblem, chains, violation_weight: float, *, bounds=None,
+                    bound_weight: float = 0.0, probabilities=None, surprise_weight: float = 0.0) -> np.ndarray:
     """Indices of ``chains`` ((K, N+2, 3)), most promising first: by the longest hop plus
     ``violation_weight`` times the repair violation (both m), a few ms for K chains. A chain
-    that is short and nearly inside the free regions is the one the polish makes most of."""
+    that is short and nearly inside the free regions is the one the polish makes most of.
+    Optionally plus ``bound_weight`` times ``bounds`` (K,) (m: each chain's assignment's cone
+    bound, ``inf`` counted as 1 km) and ``surprise_weight`` times ``-log probabilities`` (K,)
+    (the start's own belief in each chain)."""
     chains = np.asarray(chains, dtype=float)
     longest = np.linalg.norm(np.diff(chains, axis=1), axis=2).max(axis=1)
     violation = np.array([repair_violation_m(problem, c) for c in chains])
-    return np.argsort(longest + violation_weight * violation, kind="stable")
+    score = longest + violation_weight * violation
+    if bound_weight and bounds is not None:
+        score = score + bound_weight * np.minimum(np.asarray(bounds, dtype=float), 1e3)
+    if surprise_weight and probabilities is not None:
+        score = score - surprise_weight * np.log(np.maximum(np.asarray(probabilities, dtype=float), 1e-9))
+    return np.argsort(score, kind="stable")
 
 
 def _overlapping(adjacent: np.ndarray, assignment: np.ndarray) -> bool:

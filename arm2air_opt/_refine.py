@@ -38,10 +38,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from ._assignment_bound import AssignmentBound
+from ._assignment_bound import AssignmentBound, assignment_bound
 from ._coarse import coarse_chain
 from ._context import Candidate, RefineOptions, SolveContext, better
-from ._corridor_model import geometric_order, infer_assignment, nearest_assignment
+from ._corridor_model import CorridorProblem, geometric_order, hop_assignment, infer_assignment
 from ._corridors import Corridors
 from ._detour_bound import detour_bound
 from ._errors import DeadlineExceeded, InputError, within
@@ -54,7 +54,7 @@ from ._validate import check_time_limit
 from ._metrics import as_chain, straight_line_bound
 from ._warmstart import ChainStart, Proposals, WarmStart
 
-__all__ = ["solve"]
+__all__ = ["proposal_order", "solve"]
 
 _MIN_GAIN = 0.005          # a topology step that shortens the longest hop by less ends the search
 # Share of micp's time limit kept for the polish of the backend's solution (at most 1 s). On the
@@ -225,7 +225,8 @@ def arm2air(ctx: SolveContext) -> Result:
         return fail
     if ctx.out_of_time("the warm start"):
         return ctx.result(None)
-    proposals = _in_geometric_order(ctx, ctx.warm_proposals())
+    screen = _Screen(ctx)
+    proposals = _in_geometric_order(ctx, ctx.warm_proposals(), screen)
     warm = proposals.relays[0]
     # The movement term: from the caller's prior; without one, each candidate's polish is held
     # near its own start (a hypothesis on the other side of a block is not pulled back across).
@@ -253,17 +254,11 @@ def arm2air(ctx: SolveContext) -> Result:
             routed.append(None if chain is None else chain[1:-1])
         return routed[0]
 
-    screen = _Screen(ctx)
     for label, relays in _candidates(ctx.scenario, proposals, prior, opts.lateral_samples, route):
         if ctx.out_of_time("candidates"):
             break
-        # A candidate whose hops are not each inside one free region (a regressed chain never
-        # lies exactly in the boxes) is repaired: its hops take the regions they violate least
-        # that meet from hop to hop.
-        chain = ctx.chain(relays)
-        assignment = infer_assignment(ctx.problem, chain)
-        if assignment is None:
-            assignment = nearest_assignment(ctx.problem, chain)
+        assignment, was_repaired = hop_assignment(ctx.problem, ctx.chain(relays))
+        if was_repaired:
             label, repaired = label + " (repaired)", repaired + 1
         tried += 1
         bound = screen.worth_polishing(assignment, best)
@@ -340,13 +335,21 @@ class _Screen:
 
     def __init__(self, ctx: SolveContext):
         self._ctx = ctx
+        self._bounds: dict[bytes, AssignmentBound] = {}
         self._polished: set[bytes] = set()
         self.skipped = 0
+
+    def bound(self, assignment: np.ndarray) -> AssignmentBound:
+        """The assignment's cone bound, computed once."""
+        key = np.asarray(assignment, dtype=np.int64).tobytes()
+        if key not in self._bounds:
+            self._bounds[key] = self._ctx.assignment_bound(assignment)
+        return self._bounds[key]
 
     def worth_polishing(self, assignment: np.ndarray, best: Candidate | None) -> AssignmentBound | None:
         """The assignment's bound when it is worth a polish (then counted as polished), else None."""
         key = np.asarray(assignment, dtype=np.int64).tobytes()
-        bound = None if key in self._polished else self._ctx.assignment_bound(assignment)
+        bound = None if key in self._polished else self.bound(assignment)
         d = None if bound is None else bound.longest_hop_m
         if bound is None or (d is not None and (
                 d > self._ctx.reach_m * (1 + 1e-7)
@@ -357,15 +360,35 @@ class _Screen:
         return bound
 
 
-def _in_geometric_order(ctx: SolveContext, proposals: Proposals) -> Proposals:
-    """The proposals, most promising first by ``geometric_order`` (the start's own rank
-    breaks ties); ``solver["proposal_order"]`` lists their indices in the start's rank."""
-    weight = ctx.options.rank_violation_weight
-    if weight is None or len(proposals.relays) < 2:
+def proposal_order(problem: CorridorProblem, chains, probabilities=None, options: RefineOptions | None = None, *,
+                   bound_of: Callable[[np.ndarray], AssignmentBound] | None = None) -> np.ndarray:
+    """Indices of ``chains`` ((K, N+2, 3)) in the order ``arm2air`` polishes a warm start's
+    proposals: ``geometric_order`` with the weights of ``options`` (default ``RefineOptions()``),
+    each chain's cone bound on its ``hop_assignment`` and the start's ``probabilities`` (K,) (or
+    None). ``bound_of``: the bound of an assignment (default: ``assignment_bound``)."""
+    options = RefineOptions() if options is None else options
+    if options.rank_violation_weight is None:
+        return np.arange(len(chains))
+    bounds = None
+    if options.rank_bound_weight:
+        bound_of = bound_of or (lambda assignment: assignment_bound(problem, assignment))
+        found = [bound_of(hop_assignment(problem, c)[0]).longest_hop_m for c in chains]
+        bounds = [np.inf if d is None else d for d in found]
+    return geometric_order(problem, chains, options.rank_violation_weight, bounds=bounds,
+                           bound_weight=options.rank_bound_weight, probabilities=probabilities,
+                           surprise_weight=options.rank_surprise_weight)
+
+
+def _in_geometric_order(ctx: SolveContext, proposals: Proposals, screen: _Screen) -> Proposals:
+    """The proposals, most promising first by ``proposal_order`` (the start's own rank breaks
+    ties); ``solver["proposal_order"]`` lists their indices in the start's rank."""
+    if ctx.options.rank_violation_weight is None or len(proposals.relays) < 2:
         return proposals
-    order = geometric_order(ctx.problem, [ctx.chain(r) for r in proposals.relays], weight)
+    order = proposal_order(ctx.problem, [ctx.chain(r) for r in proposals.relays], proposals.probabilities,
+                           ctx.options, bound_of=screen.bound)
     ctx.solver["proposal_order"] = [int(i) for i in order]
-    return replace(proposals, relays=proposals.relays[order], labels=tuple(proposals.labels[i] for i in order))
+    return replace(proposals, relays=proposals.relays[order], labels=tuple(proposals.labels[i] for i in order),
+                   probabilities=None if proposals.probabilities is None else proposals.probabilities[order])
 
 
 def _adjust(ctx: SolveContext, best: Candidate | None, screen: "_Screen") -> Candidate | None:

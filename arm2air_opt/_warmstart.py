@@ -41,11 +41,13 @@ class WarmStart(Protocol):
 class Proposals:
     """Ranked starts of one scenario: ``relays`` (K, N, 3) metres, best first, with a
     ``labels`` entry each; ``longest_hop_estimate_m``: the start's estimate of the optimal
-    chain's longest hop (metres), or None. An estimate is not a bound."""
+    chain's longest hop (metres), or None. An estimate is not a bound. ``probabilities``
+    (K,): the start's own probability of each proposal, or None."""
 
     relays: np.ndarray
     labels: tuple[str, ...]
     longest_hop_estimate_m: float | None = None
+    probabilities: np.ndarray | None = None
 
 
 class StraightLineStart:

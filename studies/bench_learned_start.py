@@ -11,8 +11,8 @@ of the straight chain; on how many maps top-1 beats the straight chain; the line
 blocked hops of the raw chains (top-1 and straight); and the detour side: on maps whose
 teacher leaves the gateway-target line by more than 2 m on average, the share where top-1
 (and where the best hypothesis) leaves it on the same side. Top-1 twice: in the score head's
-rank, and in the geometric order in which the pipeline polishes the hypotheses
-(``ao.geometric_order`` with ``RefineOptions().rank_violation_weight``). The estimate of the optimum's
+rank, and in the order in which the pipeline polishes the hypotheses (``ao.proposal_order``
+with the ``RefineOptions()`` weights). The estimate of the optimum's
 longest hop is compared with the teacher's (median and 10-90 % range of the relative error).
 Teachers: ``communication`` (the certified optimum, ``micp``) or ``pipeline`` (see
 ``arm2air_learn._teachers``), built once and cached.
@@ -57,8 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     provider = TransformerWarmStart.from_checkpoint(args.checkpoint)
     for split in [s for s in args.splits.split(",") if s]:
         teachers = build_teachers(ao.split_scenarios(split), args.teachers, workers=args.workers, progress=True)
-        weight = ao.RefineOptions().rank_violation_weight
-        orders = {"score head": None, f"geometric order (weight {weight})": weight}
+        d = ao.RefineOptions()
+        orders = {"score head": None, f"pipeline's order (weights {d.rank_violation_weight:g} / "
+                                      f"{d.rank_bound_weight:g} / {d.rank_surprise_weight:g})": d}
         top1 = {name: [] for name in orders}
         blocked1 = {name: [] for name in orders}
         side1 = dict.fromkeys(orders, 0)
@@ -72,9 +73,9 @@ def main(argv: list[str] | None = None) -> int:
             problem = ao.build_corridor_problem(scn, ao.free_space_corridors(scn))
             side = lateral_offset(scn, y)
             detours += abs(side) > 2.0
-            for name, w in orders.items():
-                first = 0 if w is None else int(ao.geometric_order(
-                    problem, [ao.as_chain(scn, h) for h in prop.relays], w)[0])
+            for name, options in orders.items():
+                first = 0 if options is None else int(ao.proposal_order(
+                    problem, [ao.as_chain(scn, h) for h in prop.relays], prop.probabilities, options)[0])
                 top1[name].append(errs[first])
                 blocked1[name].append(_blocked(scn, prop.relays[first]))
                 if abs(side) > 2.0:

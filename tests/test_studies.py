@@ -66,14 +66,19 @@ def test_tune_refine_chooses_a_slack_and_resumes(tmp_path):
 
 
 def test_tune_rank_prints_each_order_and_adopts_a_weight(tmp_path):
-    cmd = [sys.executable, "-m", "studies.tune_rank", "--maps", "2", "--weights", "0,0.3", "--workers", "1",
-           "--out", str(tmp_path)]
+    cmd = [sys.executable, "-m", "studies.tune_rank", "--maps", "2", "--violation", "0,0.3", "--bound", "0",
+           "--surprise", "0,1", "--teachers", "pipeline", "--workers", "1", "--out", str(tmp_path)]
     run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     rows = list(csv.DictReader((tmp_path / "summary.csv").open()))
-    assert [r["order"] for r in rows] == ["score head", "geometric, weight 0", "geometric, weight 0.3"]
+    assert [(r["order"], r["violation"], r["surprise"]) for r in rows] == [
+        ("score head", "", ""), ("geometric", "0.0", "0.0"), ("geometric", "0.0", "1.0"),
+        ("geometric", "0.3", "0.0"), ("geometric", "0.3", "1.0")]
     assert all(r["maps"] == "2" and float(r["top1_rmse_m"]) > 0 for r in rows)
-    assert "adopted: rank_violation_weight = " in run.stdout and (tmp_path / "run.json").exists()
+    best = min(rows[1:], key=lambda r: (float(r["top1_rmse_m"]), float(r["violation"]), float(r["surprise"])))
+    assert (f"adopted: rank_violation_weight = {float(best['violation']):g}, rank_bound_weight = 0, "
+            f"rank_surprise_weight = {float(best['surprise']):g}") in run.stdout
+    assert (tmp_path / "run.json").exists()
 
 
 def test_tune_refine_adopts_the_fewest_searches_then_the_smallest_slack():
