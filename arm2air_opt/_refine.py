@@ -3,16 +3,17 @@
 Methods (by name):
 
 - ``arm2air``: the paper's refinement (Algorithm 1, lines 7-10). Candidates from the warm
-  start (every proposal of a start that gives several, in ``geometric_order``), the prior, a
+  start (every proposal of a start that gives several, in ``proposal_order``), the prior, a
   blend of the two, the coarse grid route and laterally displaced samples; each candidate's
   hops are assigned the free regions that already hold them (or, where a hop lies in none, the
   regions the hops violate least that meet from hop to hop, ``nearest_assignment``) and
   polished by the NLP from the optimum of the assignment's cone program (``_assignment_bound``:
   the shortest longest hop with those regions), unless that bound shows the polish cannot
   beat the best chain so far or cannot be feasible; hard constraints decide before the
-  objective. The quality gate stops at the first chain good enough: its bottleneck capacity within ``quality_slack`` of the
-  capacity at a certified lower bound on the longest hop (the straight-line bound, or the
-  detour bound around buildings too tall to overfly, see ``_detour_bound``), or within
+  objective. The quality gate stops at the first chain good enough: its bottleneck capacity
+  within ``quality_slack`` of the capacity at a certified lower bound on the longest hop (the
+  straight-line bound, or the detour bound around buildings too tall to overfly, see
+  ``_detour_bound``), or within
   ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
   uncertified, and only once every proposal is polished; ``solver["gate"]`` says which).
   When no candidate passes, even after endpoint adjustment of the best one, a topology

@@ -27,7 +27,7 @@ _IRIS_REPAIR_M = 1e-3       # m: a face this close to separating a part is pulle
 _POLYTOPE_PREFILTER = 20.0  # x margin: how far past its box an inflated polytope may reach
 # Iris costs about 0.5 ms per obstacle (Delft: 78 in the domain, 40 ms a call). It is first
 # given the parts within this distance of its seed, then again with every other part its
-# region meets, until it meets none (see ``_grow``).
+# region meets, until it meets none (see ``grow`` in ``_iris_regions``).
 _IRIS_NEAR_M = 20.0
 
 

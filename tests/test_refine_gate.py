@@ -168,6 +168,38 @@ def test_the_geometric_order_puts_a_chain_inside_the_free_regions_first():
     assert ao.geometric_order(problem, [around, around, through], 0.3).tolist() == [0, 1, 2]
 
 
+def test_the_order_weighs_the_cone_bound_and_the_starts_belief():
+    """Two chains around the wall with equal hops and no violation: the cone bound of their
+    regions, then the start's probability, decide (scores worked out by hand)."""
+    from conftest import detour_chain
+
+    scn = wall_scenario()
+    problem = ao.build_corridor_problem(scn, ao.free_space_corridors(scn))
+    chains = [detour_chain(scn)] * 2
+    assert ao.geometric_order(problem, chains, 0.3, bounds=[12.0, 11.0], bound_weight=0.5).tolist() == [1, 0]
+    assert ao.geometric_order(problem, chains, 0.3, bounds=[12.0, np.inf], bound_weight=0.5).tolist() == [0, 1]
+    # -log 0.2 - -log 0.8 = 1.386: weighed 2, it outweighs a bound 2 m longer at weight 0.5 (1 m)
+    assert ao.geometric_order(problem, chains, 0.3, bounds=[12.0, 10.0], bound_weight=0.5,
+                              probabilities=[0.8, 0.2], surprise_weight=2.0).tolist() == [0, 1]
+    assert ao.geometric_order(problem, chains, 0.3, bounds=[12.0, 10.0], bound_weight=0.5,
+                              probabilities=[0.8, 0.2], surprise_weight=0.5).tolist() == [1, 0]
+
+
+def test_the_pipelines_order_uses_each_chains_cone_bound(wall_optimum):
+    scn, cert = wall_optimum
+    problem = ao.build_corridor_problem(scn, ao.free_space_corridors(scn))
+    chains = [ao.straight_chain(scn), cert.chain]
+    bounds = [ao.assignment_bound(problem, ao.hop_assignment(problem, c)[0]).longest_hop_m for c in chains]
+    assert bounds[1] == pytest.approx(cert.metrics.d_max_m, rel=1e-3)
+    options = ao.RefineOptions(rank_violation_weight=0.0, rank_bound_weight=10.0, rank_surprise_weight=0.0)
+    assert ao.proposal_order(problem, chains, None, options).tolist() == \
+        ao.geometric_order(problem, chains, 0.0, bounds=bounds, bound_weight=10.0).tolist()
+    for name in ("rank_bound_weight", "rank_surprise_weight"):
+        with pytest.raises(ao.InputError) as err:
+            ao.RefineOptions(**{name: -1.0})
+        assert err.value.field == name
+
+
 def test_the_pipeline_polishes_proposals_in_geometric_order_unless_told_not_to(wall_optimum):
     scn, cert = wall_optimum
     start = _Ranked(ao.straight_chain(scn)[1:-1], cert.chain[1:-1], None)   # through the wall, ranked first
