@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 import arm2air_opt as ao
-from arm2air_opt._assignment_bound import assignment_bound
-from arm2air_opt._context import RefineOptions, SolveContext
-from arm2air_opt._corridor_model import build_corridor_problem, infer_assignment
+from arm2air_opt import (RefineOptions, SolveContext, assignment_bound, build_corridor_problem,
+                         infer_assignment)
 from conftest import detour_chain, wall_scenario
 
 
@@ -99,3 +98,11 @@ def test_the_pipeline_does_not_polish_what_cannot_beat_its_best(wall_problem):
     assert res.feasible
     assert res.solver["candidates_screened_out"] >= 1
     assert res.solver["candidates_polished"] <= 2
+
+
+def test_a_malformed_assignment_is_refused_with_its_field(wall_problem):
+    _, problem = wall_problem
+    for bad in ([0, 1], np.full(problem.n_hops, problem.n_regions), np.full(problem.n_hops, 0.5), "0"):
+        with pytest.raises(ao.InputError) as err:
+            assignment_bound(problem, bad)
+        assert err.value.field == "assignment"
