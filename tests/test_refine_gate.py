@@ -191,8 +191,11 @@ def test_the_pipelines_order_uses_each_chains_cone_bound(wall_optimum):
     chains = [ao.straight_chain(scn), cert.chain]
     bounds = [ao.assignment_bound(problem, ao.hop_assignment(problem, c)[0]).longest_hop_m for c in chains]
     assert bounds[1] == pytest.approx(cert.metrics.d_max_m, rel=1e-3)
+    # by its hops alone the straight chain (through the wall) comes first; its regions' bound
+    # puts the optimum first
+    assert ao.geometric_order(problem, chains, 0.0).tolist() == [0, 1]
     options = ao.RefineOptions(rank_violation_weight=0.0, rank_bound_weight=10.0, rank_surprise_weight=0.0)
-    assert ao.proposal_order(problem, chains, None, options).tolist() == \
+    assert ao.proposal_order(problem, chains, None, options).tolist() == [1, 0] == \
         ao.geometric_order(problem, chains, 0.0, bounds=bounds, bound_weight=10.0).tolist()
     for name in ("rank_bound_weight", "rank_surprise_weight"):
         with pytest.raises(ao.InputError) as err:
