@@ -355,9 +355,40 @@ def test_cli_solve_writes_a_result(tmp_path):
     assert ao.Result.load(out2).feasible
 
 
+def test_the_fast_path_takes_a_chain_a_micrometre_outside_its_regions():
+    """Backends meet constraints to about 1e-6 (SCIP's optimum of val map 2 sits that far
+    outside its regions, the slow test below): such a chain must still count as lying in its
+    regions, so that the fast path alone refines it. Here the wall map's optimum, each relay
+    that touches a face of its hop's region pushed 1e-6 m out through it."""
+    scn = wall_scenario()
+    certified = ao.solve(scn, method="micp", time_limit=60)
+    assert certified.status is ao.Status.OPTIMAL, certified.message
+    problem = ao.build_corridor_problem(scn, ao.free_space_corridors(scn))
+    chain = certified.chain.copy()
+    assignment = ao.infer_assignment(problem, chain)
+    pushed = 0
+    for i in range(1, scn.relays + 1):
+        a, b = problem.A[assignment[i - 1]], problem.b[assignment[i - 1]]
+        real = np.linalg.norm(a, axis=1) > 0
+        slack = np.where(real, a @ chain[i] - b, -np.inf)
+        j = int(np.argmax(slack))
+        if slack[j] > -1e-3:
+            normal = a[j] / np.linalg.norm(a[j])
+            chain[i] += (1e-6 - slack[j] / np.linalg.norm(a[j])) * normal
+            pushed += 1
+    assert pushed >= 1
+    assert ao.infer_assignment(problem, chain) is not None
+    fast = ao.solve(scn, warm_start=ao.ChainStart(chain), time_limit=60, options=ao.RefineOptions(topology_steps=()))
+    assert fast.feasible, fast.message
+    assert "mi" not in fast.solver
+    assert fast.metrics.d_max_m == pytest.approx(certified.solver["mi_longest_hop_m"], rel=1e-4)
+
+
+@pytest.mark.slow
 def test_the_fast_path_takes_a_mixed_integer_chain_as_it_is():
     # Backends meet constraints to about 1e-6; their chains must still be recognised as
-    # lying in their regions, so that the fast path alone refines them.
+    # lying in their regions, so that the fast path alone refines them. (40 s of SCIP: the
+    # test above checks the same on a hand-pushed chain in the default run.)
     family, seed = ao.split_specs("val")[2]        # a map whose optimum sits ~1e-6 outside
     scn = ao.generate_city(family, seed, split="val")
     certified = ao.solve(scn, method="micp", time_limit=60)
