@@ -227,7 +227,7 @@ def arm2air(ctx: SolveContext) -> Result:
     if ctx.out_of_time("the warm start"):
         return ctx.result(None)
     screen = _Screen(ctx)
-    proposals = _in_geometric_order(ctx, ctx.warm_proposals(), screen)
+    proposals = _in_proposal_order(ctx, ctx.warm_proposals(), screen)
     warm = proposals.relays[0]
     # The movement term: from the caller's prior; without one, each candidate's polish is held
     # near its own start (a hypothesis on the other side of a block is not pulled back across).
@@ -380,7 +380,7 @@ def proposal_order(problem: CorridorProblem, chains, probabilities=None, options
                            surprise_weight=options.rank_surprise_weight)
 
 
-def _in_geometric_order(ctx: SolveContext, proposals: Proposals, screen: _Screen) -> Proposals:
+def _in_proposal_order(ctx: SolveContext, proposals: Proposals, screen: _Screen) -> Proposals:
     """The proposals, most promising first by ``proposal_order`` (the start's own rank breaks
     ties); ``solver["proposal_order"]`` lists their indices in the start's rank."""
     if ctx.options.rank_violation_weight is None or len(proposals.relays) < 2:
@@ -392,7 +392,7 @@ def _in_geometric_order(ctx: SolveContext, proposals: Proposals, screen: _Screen
                    probabilities=None if proposals.probabilities is None else proposals.probabilities[order])
 
 
-def _adjust(ctx: SolveContext, best: Candidate | None, screen: "_Screen") -> Candidate | None:
+def _adjust(ctx: SolveContext, best: Candidate | None, screen: _Screen) -> Candidate | None:
     """Endpoint adjustment: re-assign each hop to the region that now holds it with the most
     room and polish again, while the assignment changes and the chain improves."""
     if best is None or not best.feasible:

@@ -96,7 +96,8 @@ def propose_relays(warm_start, scenario: Scenario) -> np.ndarray:
 
 def propose_all(warm_start, scenario: Scenario) -> Proposals:
     """The start's ranked ``proposals`` where it has them (checked: finite, (K, N, 3), one
-    label each, a positive estimate or None), else its one ``propose`` as a single proposal."""
+    label each, a positive estimate or None, K probabilities in [0, 1] or None), else its one
+    ``propose`` as a single proposal."""
     if not callable(getattr(warm_start, "proposals", None)):
         return Proposals(propose_relays(warm_start, scenario)[None], ("warm start",))
     got = warm_start.proposals(scenario)
@@ -112,7 +113,13 @@ def propose_all(warm_start, scenario: Scenario) -> Proposals:
     est = got.longest_hop_estimate_m
     if est is not None and not (np.isfinite(est) and est > 0):
         raise InputError("warm_start", est, "proposals()' longest_hop_estimate_m must be a positive number or None")
-    return Proposals(relays, tuple(str(x) for x in got.labels), None if est is None else float(est))
+    probs = got.probabilities
+    if probs is not None:
+        probs = np.asarray(probs, dtype=float)
+        if probs.shape != (len(relays),) or not np.all((probs >= 0) & (probs <= 1)):
+            raise InputError("warm_start", probs.tolist(),
+                             f"proposals()' probabilities must be {len(relays)} numbers in [0, 1] or None")
+    return Proposals(relays, tuple(str(x) for x in got.labels), None if est is None else float(est), probs)
 
 
 # A provider's first load in a process imports its libraries, which no deadline can interrupt

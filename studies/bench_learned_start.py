@@ -57,9 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     provider = TransformerWarmStart.from_checkpoint(args.checkpoint)
     for split in [s for s in args.splits.split(",") if s]:
         teachers = build_teachers(ao.split_scenarios(split), args.teachers, workers=args.workers, progress=True)
-        d = ao.RefineOptions()
-        orders = {"score head": None, f"pipeline's order (weights {d.rank_violation_weight:g} / "
-                                      f"{d.rank_bound_weight:g} / {d.rank_surprise_weight:g})": d}
+        pipeline = ao.RefineOptions()
+        orders = {"score head": None,
+                  f"pipeline's order (weights {pipeline.rank_violation_weight:g} / {pipeline.rank_bound_weight:g} / "
+                  f"{pipeline.rank_surprise_weight:g})": pipeline}
         top1 = {name: [] for name in orders}
         blocked1 = {name: [] for name in orders}
         side1 = dict.fromkeys(orders, 0)

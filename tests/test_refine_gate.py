@@ -185,6 +185,29 @@ def test_the_order_weighs_the_cone_bound_and_the_starts_belief():
                               probabilities=[0.8, 0.2], surprise_weight=0.5).tolist() == [1, 0]
 
 
+def test_the_pipeline_orders_by_the_starts_probabilities_and_checks_them(wall_optimum):
+    """The start's probabilities reach the pipeline's order: two copies of the optimum tie
+    on every geometric term, so the likelier second comes first; bad ones are refused."""
+    scn, cert = wall_optimum
+
+    class _Believing(_Ranked):
+        def __init__(self, probabilities):
+            super().__init__(cert.chain[1:-1], cert.chain[1:-1], None)
+            self.probabilities = probabilities
+
+        def proposals(self, scenario):
+            return ao.Proposals(np.stack([self.first, self.second]), ("a", "b"), None, self.probabilities)
+
+    res = ao.solve(scn, warm_start=_Believing(np.array([0.2, 0.8])), time_limit=60)
+    assert res.solver["proposal_order"] == [1, 0]
+    same = ao.solve(scn, warm_start=_Believing(None), time_limit=60)
+    assert same.solver["proposal_order"] == [0, 1]
+    for bad in (np.array([0.5]), np.array([1.5, -0.5]), np.array([np.nan, 0.5])):
+        with pytest.raises(ao.InputError) as err:
+            ao.solve(scn, warm_start=_Believing(bad), time_limit=60)
+        assert err.value.field == "warm_start"
+
+
 def test_the_pipelines_order_uses_each_chains_cone_bound(wall_optimum):
     scn, cert = wall_optimum
     problem = ao.build_corridor_problem(scn, ao.free_space_corridors(scn))
