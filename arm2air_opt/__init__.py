@@ -15,8 +15,9 @@ from ._cities import FAMILIES, SCALE_LIMITS, SPLITS, TARGET_SCALE, generate_city
 from ._cityjson import CityJSONWarning, import_cityjson, shipped_city
 from ._coarse import coarse_chain
 from ._assignment_bound import AssignmentBound, assignment_bound
-from ._corridor_model import (ConicMIP, CorridorProblem, build_corridor_problem, geometric_order, hop_assignment,
-                             infer_assignment, nearest_assignment, repair_violation_m, to_conic_mip)
+from ._conic_mip import ConicMIP, to_conic_mip
+from ._corridor_model import (CorridorProblem, build_corridor_problem, geometric_order, hop_assignment,
+                             infer_assignment, nearest_assignment, repair_violation_m)
 from ._corridors import (COVERAGE_SAMPLES, COVERAGE_SEED, SOLVER_PAD_M, Corridors, corridors_from_boxes,
                          corridors_from_halfspaces, coverage_sample, free_space_corridors)
 from ._errors import ChainError, InputError, ScenarioError
@@ -35,6 +36,7 @@ from ._refine import proposal_order, solve
 from ._warmstart import (COLD_LOAD_ALLOWANCE_S, ENTRY_POINT_GROUP, ChainStart, CoarseChainStart, Proposals,
                          StraightLineStart, WarmStart, default_warm_start, default_warm_start_loaded)
 from ._detour_bound import detour_bound
+from ._relaxation_bound import RelaxationBound, reach_pruned, relaxation_bound
 from ._metrics import (LENGTH_TOL_M, RATE_RTOL, Metrics, MetricsBatch, as_chain, evaluate, evaluate_many, straight_chain,
                        straight_line_bound)
 from ._result import Result, Status
@@ -69,7 +71,8 @@ __all__ = [
     "coverage_sample", "free_space_corridors",
     "BACKENDS", "EXACT_BACKENDS", "ConicMIP", "CorridorProblem", "CorridorSolution", "build_corridor_problem",
     "infer_assignment", "nearest_assignment", "hop_assignment", "geometric_order", "repair_violation_m",
-    "solve_corridor_problem", "to_conic_mip", "AssignmentBound", "assignment_bound",
+    "solve_corridor_problem", "to_conic_mip", "AssignmentBound", "assignment_bound", "RelaxationBound",
+    "reach_pruned", "relaxation_bound",
     # refinement NLP, warm starts and solve()
     "NLPSolution", "NLPWeights", "RefineOptions", "RefinementNLP", "refinement_nlp", "proposal_order", "solve",
     # the method registry and the context every method works with

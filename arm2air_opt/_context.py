@@ -68,6 +68,9 @@ class RefineOptions:
     # Whether the gate may use the detour bound besides the straight-line bound (both are
     # certified; the detour bound costs a few ms, once, when a chain misses the other).
     detour_bound: bool = True
+    # And the corridor model's convex relaxation (``_relaxation_bound``, certified; 20-90 ms,
+    # tried once every proposal is polished, before the learned estimate is trusted).
+    relaxation_bound: bool = True
     # Topology search: (chain-index window, overlap-graph rings) of each restriction tried,
     # in turn while each gains. One ring from the start: on the validation split the ring-less
     # first step found nothing on the maps whose optimum lies one region over, and the search
@@ -84,8 +87,9 @@ class RefineOptions:
     def __post_init__(self) -> None:
         if self.topology_backend not in BACKENDS:
             raise InputError("topology_backend", self.topology_backend, f"must be one of {list(BACKENDS)}")
-        if not isinstance(self.detour_bound, bool):
-            raise InputError("detour_bound", self.detour_bound, "must be True or False")
+        for name in ("detour_bound", "relaxation_bound"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(name, getattr(self, name), "must be True or False")
         if not isinstance(self.weights, NLPWeights):
             raise InputError("weights", self.weights, "must be an NLPWeights")
         for name in ("rank_violation_weight", "rank_bound_weight", "rank_surprise_weight"):

@@ -13,7 +13,7 @@ workspace and building clearance.
                 y[h, r] <= sum_{s ~ r} y[h+1, s]           (consecutive regions overlap)
 
 ``CorridorProblem`` holds that model as arrays (regions, allowed assignments, endpoints,
-bounds). ``to_conic_mip`` writes it, in big-M or convex-hull form, as one backend-neutral
+bounds). ``to_conic_mip`` (``_conic_mip``) writes it, in big-M or convex-hull form, as one backend-neutral
 mixed-integer second-order-cone program (``ConicMIP``) that every algebraic backend
 translates; the graph backend reads the ``CorridorProblem`` itself. Separation between relays
 is non-convex and left to the NLP polish.
@@ -22,21 +22,19 @@ is non-convex and left to the NLP polish.
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.sparse as sp
 
 from ._corridors import Corridors
 from ._errors import InputError
 from ._scenario import Scenario
 from ._small_lp import OPTIMAL, small_lp
 
-__all__ = ["CorridorProblem", "ConicMIP", "FORMS", "build_corridor_problem", "geometric_order", "hop_assignment",
+__all__ = ["CorridorProblem", "build_corridor_problem", "geometric_order", "hop_assignment",
            "infer_assignment",
            "nearest_assignment", "repair_violation_m"]
 
-FORMS = ("bigm", "hull")
 # Mixed-integer backends meet constraints to about 1e-6, so their points may sit that far
 # outside a region; the regions keep margin_m (0.25 m) from every building, so this is safe.
 _CONTAIN_TOL = 2e-6
@@ -248,174 +246,6 @@ def _best_regions(problem: CorridorProblem, chain: np.ndarray) -> tuple[np.ndarr
     hop_slack = _hop_slack(problem, chain)
     best = np.argmax(hop_slack, axis=1)
     return best, hop_slack[np.arange(problem.n_hops), best]
-
-
-# --------------------------------------------------------------------------------------
-# The backend-neutral conic mixed-integer program
-
-
-@dataclass(frozen=True, eq=False)
-class ConicMIP:
-    """minimise c.z  s.t.  row_lo <= M z <= row_hi,  lb <= z <= ub,  z[integer] integral,
-    and ||G_k z + h_k|| <= z[t_k] for every cone k.
-
-    ``layout`` says where the model's quantities live in z: ``x`` (N, 3) indices of the
-    relays, ``d`` the longest-hop index, ``y`` the (hop, region) pair of every binary.
-    """
-
-    c: np.ndarray
-    M: sp.csr_matrix
-    row_lo: np.ndarray
-    row_hi: np.ndarray
-    lb: np.ndarray
-    ub: np.ndarray
-    integer: np.ndarray
-    cones: tuple[tuple[sp.csr_matrix, np.ndarray, int], ...]
-    x_index: np.ndarray
-    d_index: int
-    y_pairs: np.ndarray
-    y_index: np.ndarray
-    form: str
-    info: dict = field(default_factory=dict)
-
-    @property
-    def n_vars(self) -> int:
-        return int(self.c.size)
-
-    @property
-    def n_rows(self) -> int:
-        return int(self.M.shape[0])
-
-    def decode(self, z: np.ndarray, n_hops: int) -> tuple[np.ndarray, np.ndarray]:
-        """(relays (N, 3), assignment (N+1,)) from a solution vector."""
-        z = np.asarray(z, dtype=float)
-        relays = z[self.x_index]
-        assignment = np.full(n_hops, -1, dtype=int)
-        values = z[self.y_index]
-        for h in range(n_hops):
-            mine = self.y_pairs[:, 0] == h
-            assignment[h] = self.y_pairs[mine, 1][np.argmax(values[mine])]
-        return relays, assignment
-
-
-class _Rows:
-    """Accumulates sparse linear rows lo <= sum_j a_j z_j <= hi."""
-
-    def __init__(self):
-        self.rows: list[int] = []
-        self.cols: list[int] = []
-        self.vals: list[float] = []
-        self.lo: list[float] = []
-        self.hi: list[float] = []
-
-    def add(self, cols, vals, lo: float, hi: float) -> None:
-        r = len(self.lo)
-        self.rows.extend([r] * len(cols))
-        self.cols.extend(int(c) for c in cols)
-        self.vals.extend(float(v) for v in vals)
-        self.lo.append(lo)
-        self.hi.append(hi)
-
-    def matrix(self, n: int) -> sp.csr_matrix:
-        return sp.csr_matrix((self.vals, (self.rows, self.cols)), shape=(len(self.lo), n))
-
-
-def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
-    """Write the corridor model as a ``ConicMIP`` in big-M or convex-hull form."""
-    if form not in FORMS:
-        raise InputError("form", form, f"must be one of {list(FORMS)}")
-    n, H = problem.n_relays, problem.n_hops
-    pairs = np.argwhere(problem.allowed)                      # (K, 2): (hop, region)
-    n_x = 3 * n
-    d_index = n_x
-    y_index = n_x + 1 + np.arange(len(pairs))
-    n_vars = n_x + 1 + len(pairs)
-    lb = np.concatenate([np.tile(problem.lo, n), [0.0], np.zeros(len(pairs))])
-    ub = np.concatenate([np.tile(problem.hi, n), [problem.r_max], np.ones(len(pairs))])
-    x_index = np.arange(n_x).reshape(n, 3)
-    y_of = {(int(h), int(r)): int(k) for k, (h, r) in zip(y_index, pairs)}
-    rows = _Rows()
-
-    for h in range(H):                                        # one region per hop
-        mine = [y_of[(h, int(r))] for r in np.flatnonzero(problem.allowed[h])]
-        rows.add(mine, np.ones(len(mine)), 1.0, 1.0)
-    for h in range(H - 1):                                    # consecutive regions overlap
-        for r in np.flatnonzero(problem.allowed[h]):
-            nxt = [y_of[(h + 1, int(s))] for s in np.flatnonzero(problem.allowed[h + 1] & problem.adjacent[r])]
-            rows.add([y_of[(h, int(r))]] + nxt, [1.0] + [-1.0] * len(nxt), -np.inf, 0.0)
-        for s in np.flatnonzero(problem.allowed[h + 1]):
-            prv = [y_of[(h, int(r))] for r in np.flatnonzero(problem.allowed[h] & problem.adjacent[s])]
-            rows.add([y_of[(h + 1, int(s))]] + prv, [1.0] + [-1.0] * len(prv), -np.inf, 0.0)
-
-    # Each relay i is the end of hop i-1 and the start of hop i.
-    ends = [(h, i) for h in range(H) for i in (h, h + 1) if 1 <= i <= n]
-    extra_lb, extra_ub = [], []
-    big_m = _big_m(problem)                                   # (R, F)
-    # A face that the relay bounds already keep (big-M 0: a.x <= b on the whole box) needs
-    # no row; on box maps that is every region face on the altitude limits (364 of 912 faces
-    # on planning-test 30006).
-    binding = np.any(problem.A != 0, axis=2) & (big_m > 0)
-    if form == "bigm":
-        for h, i in ends:
-            for r in np.flatnonzero(problem.allowed[h]):
-                for f in np.flatnonzero(binding[r]):
-                    m = big_m[r, f]
-                    rows.add(list(x_index[i - 1]) + [y_of[(h, int(r))]], list(problem.A[r, f]) + [m],
-                             -np.inf, problem.b[r, f] + m)
-    else:
-        # Convex hull: x_i = sum_r z_{h,r,i}, A_r z <= b_r y, lo y <= z <= hi y.
-        next_var = n_vars
-        for h, i in ends:
-            copies = []
-            for r in np.flatnonzero(problem.allowed[h]):
-                z = np.arange(next_var, next_var + 3)
-                next_var += 3
-                copies.append(z)
-                y = y_of[(h, int(r))]
-                extra_lb.extend(np.minimum(problem.lo, 0.0))
-                extra_ub.extend(np.maximum(problem.hi, 0.0))
-                for f in np.flatnonzero(binding[r]):        # z in [lo y, hi y] keeps the others
-                    rows.add(list(z) + [y], list(problem.A[r, f]) + [-problem.b[r, f]], -np.inf, 0.0)
-                for d in range(3):
-                    rows.add([z[d], y], [1.0, -problem.hi[d]], -np.inf, 0.0)
-                    rows.add([z[d], y], [1.0, -problem.lo[d]], 0.0, np.inf)
-            for d in range(3):
-                rows.add([x_index[i - 1, d]] + [z[d] for z in copies], [1.0] + [-1.0] * len(copies), 0.0, 0.0)
-        n_vars = next_var
-    lb = np.concatenate([lb, extra_lb])
-    ub = np.concatenate([ub, extra_ub])
-
-    cones = []
-    for h in range(H):                                        # ||x_{h+1} - x_h|| <= D
-        G = sp.lil_matrix((3, n_vars))
-        offset = np.zeros(3)
-        for node, sign in ((h + 1, 1.0), (h, -1.0)):
-            if node == 0:
-                offset += sign * problem.gateway
-            elif node == n + 1:
-                offset += sign * problem.target
-            else:
-                for d in range(3):
-                    G[d, x_index[node - 1, d]] = sign
-        cones.append((G.tocsr(), offset, d_index))
-
-    c = np.zeros(n_vars)
-    c[d_index] = 1.0
-    integer = np.zeros(n_vars, dtype=bool)
-    integer[y_index] = True
-    return ConicMIP(
-        c=c, M=rows.matrix(n_vars), row_lo=np.array(rows.lo), row_hi=np.array(rows.hi), lb=lb, ub=ub,
-        integer=integer, cones=tuple(cones), x_index=x_index, d_index=d_index, y_pairs=pairs,
-        y_index=y_index, form=form,
-        info={"binaries": len(pairs), "variables": n_vars, "rows": len(rows.lo), "cones": H},
-    )
-
-
-def _big_m(problem: CorridorProblem) -> np.ndarray:
-    """Tightest big-M per region row over the relay bounds box: max_x a.x - b >= 0."""
-    A, b = problem.A, problem.b
-    top = np.sum(np.maximum(A * problem.hi, A * problem.lo), axis=2)     # (R, F)
-    return np.maximum(top - b, 0.0)
 
 
 def _box_distance(point: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -56,7 +56,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.sparse as sp
 
-from ._corridor_model import ConicMIP, CorridorProblem, to_conic_mip
+from ._conic_mip import ConicMIP, to_conic_mip
+from ._corridor_model import CorridorProblem
 from ._errors import InputError
 from ._isolate import run_in_child
 from ._result import Status
@@ -129,7 +130,7 @@ def _dispatch(problem, backend, form, time_limit, options) -> CorridorSolution:
     empty = problem.empty_hops()
     if empty:
         return _no_solution(backend, form, Status.INFEASIBLE, start,
-                            f"no free region is reachable for hop(s) {empty} with hops of at most r_max")
+                            f"no free region is reachable for hop(s) {empty} (restriction: {problem.restriction})")
     if "cutoff" in options and backend not in CUTOFF_BACKENDS:
         raise InputError("options", "cutoff", f"is taken by the backends {list(CUTOFF_BACKENDS)}, not {backend!r}")
     try:

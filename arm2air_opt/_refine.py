@@ -13,7 +13,9 @@ Methods (by name):
   objective. The quality gate stops at the first chain good enough: its bottleneck capacity
   within ``quality_slack`` of the capacity at a certified lower bound on the longest hop (the
   straight-line bound, or the detour bound around buildings too tall to overfly, see
-  ``_detour_bound``), or within
+  ``_detour_bound``, both valid for every verified chain; or the corridor model's convex
+  relaxation, ``_relaxation_bound``, valid for the corridor model's chains, solved once every
+  proposal is polished and again before a topology search), or within
   ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
   uncertified, and only once every proposal is polished; ``solver["gate"]`` says which).
   When no candidate passes, even after endpoint adjustment of the best one, a topology
@@ -49,6 +51,7 @@ from ._errors import DeadlineExceeded, InputError, within
 from ._methods import get_method, register_method
 from ._isolate import prestart
 from ._mi_backends import BACKENDS, CUTOFF_BACKENDS, EXACT_BACKENDS
+from ._relaxation_bound import RelaxationBound, reach_pruned, relaxation_bound
 from ._result import Result, Status
 from ._scenario import Scenario
 from ._validate import check_time_limit
@@ -162,31 +165,46 @@ def _candidates(scn: Scenario, proposals: Proposals, prior: np.ndarray, n_latera
 class _Gate:
     """When a chain is good enough to skip the topology search: its bottleneck capacity within
     ``slack`` of the capacity at a certified lower bound on the optimum's longest hop (the
-    straight-line bound, then the detour bound, computed once when first needed), or within
-    ``learned_slack`` of the capacity at the warm start's estimate of the optimum (learned,
-    uncertified; ``None``: never trusted; the caller says when it may decide). A certified
-    pass therefore guarantees a bottleneck of at least ``1 - slack`` of the optimum's."""
+    straight-line bound, then the detour bound, computed once when first needed, then the
+    corridor model's convex relaxation, once per longest hop, when the caller allows the costly
+    checks), or within ``learned_slack`` of the capacity at the warm start's estimate of the
+    optimum (learned, uncertified; ``None``: never trusted; the caller says when it may decide).
+    A certified pass therefore guarantees a bottleneck of at least ``1 - slack`` of the
+    optimum's: of every verified chain by the first two bounds, of the corridor model's chains
+    (the optimum ``micp`` certifies) by the relaxation."""
 
     def __init__(self, scenario: Scenario, estimate_m: float | None, slack: float, learned_slack: float | None,
-                 detour: Callable[[float], float] | None):
+                 detour: Callable[[float], float] | None,
+                 relaxation: Callable[[float], RelaxationBound] | None = None):
         self.straight_line_m = straight_line_bound(scenario)
         self.estimate_m = estimate_m
         self.slack = slack
         self.learned_slack = learned_slack
-        self._capacity = scenario.channel.capacity_bps
+        self._channel = scenario.channel
         self._detour = detour           # reference longest hop -> bound; None: not used
         self.detour_m: float | None = None
+        self._relaxation = relaxation   # threshold -> RelaxationBound; None: not used
+        self._relaxed: dict[float, RelaxationBound] = {}    # by the longest hop it was asked for
+        self.relaxation_m: float | None = None              # the largest threshold certified
 
     @property
     def certified_m(self) -> float:
-        return max(self.straight_line_m, self.detour_m or 0.0)
+        return max(self.straight_line_m, self.detour_m or 0.0, self.relaxation_m or 0.0)
 
     def _within(self, d: float, bound_m: float, slack: float) -> bool:
-        return float(self._capacity(d)) >= (1 - slack) * float(self._capacity(bound_m))
+        capacity = self._channel.capacity_bps
+        return float(capacity(d)) >= (1 - slack) * float(capacity(bound_m))
 
-    def passed_by(self, cand: Candidate | None, *, learned: bool = True) -> str | None:
+    def _threshold(self, d: float) -> float:
+        """The shortest lower bound on the optimum's longest hop that lets a chain with
+        longest hop ``d`` pass: its capacity there is that of ``d`` over (1 - slack)."""
+        exact = self._channel.range_for_rate_m(float(self._channel.capacity_bps(d)) / (1 - self.slack))
+        return min(d, exact * (1 + 1e-9))       # a hair above, so that d passes at T despite rounding
+
+    def passed_by(self, cand: Candidate | None, *, learned: bool = True, costly: bool = True) -> str | None:
         """Which bound lets ``cand`` skip the topology search (None: none). ``learned``:
-        whether the estimate may decide yet."""
+        whether the estimate may decide yet; ``costly``: whether the relaxation may be solved
+        (20-90 ms) for a longest hop not yet checked."""
         if cand is None or not cand.feasible:
             return None
         d = cand.metrics.d_max_m
@@ -197,21 +215,38 @@ class _Gate:
             self.detour_m = self._detour(d)
         if self.detour_m is not None and self._within(d, self.detour_m, self.slack):
             return "detour bound (certified)"
+        if self.relaxation_m is not None and self._within(d, self.relaxation_m, self.slack):
+            return "relaxation bound (certified for the corridor model)"
+        if costly and self._relaxation is not None and d not in self._relaxed:
+            threshold = self._threshold(d)
+            # A relaxation that had a point below T0 has one below every T >= T0 (its pruning
+            # only loosens), so such a threshold need not be tried again.
+            if not any(not c.certified and c.relaxed_m is not None and threshold >= c.threshold_m
+                       for c in self._relaxed.values()):
+                check = self._relaxed[d] = self._relaxation(threshold)
+                if check.certified:
+                    self.relaxation_m = max(self.relaxation_m or 0.0, check.threshold_m)
+                    return "relaxation bound (certified for the corridor model)"
         if learned and self.estimate_m is not None and self.learned_slack is not None \
                 and self._within(d, max(self.estimate_m, self.certified_m), self.learned_slack):
             return "learned estimate (uncertified)"
         return None
 
     def record(self, solver: dict, best: Candidate | None) -> None:
-        solver["bound_m"] = {"straight_line": self.straight_line_m, "detour": self.detour_m}
+        passed = self.passed_by(best, costly=False)
+        solver["bound_m"] = {"straight_line": self.straight_line_m, "detour": self.detour_m,
+                             "relaxation": self.relaxation_m}
         feasible = best is not None and best.feasible
         d = best.metrics.d_max_m if feasible else None
         solver["gap_to_straight_line_bound"] = d / self.straight_line_m - 1.0 if feasible else None
         solver["gap_to_certified_bound"] = d / self.certified_m - 1.0 if feasible else None
         # the bottleneck is at least this share of the optimum's (certified)
-        solver["certified_capacity_share"] = (float(self._capacity(d) / self._capacity(self.certified_m))
+        capacity = self._channel.capacity_bps
+        solver["certified_capacity_share"] = (float(capacity(d) / capacity(self.certified_m))
                                               if feasible else None)
-        solver["gate"] = {"passed_by": self.passed_by(best), "learned_estimate_m": self.estimate_m,
+        solver["relaxation_checks"] = [{"threshold_m": c.threshold_m, "certified": c.certified, "reason": c.reason,
+                                        "relaxed_m": c.relaxed_m} for c in self._relaxed.values()]
+        solver["gate"] = {"passed_by": passed, "learned_estimate_m": self.estimate_m,
                           "gap_to_learned_estimate": d / self.estimate_m - 1.0 if feasible and self.estimate_m else None}
 
 
@@ -239,8 +274,12 @@ def arm2air(ctx: SolveContext) -> Result:
         with ctx.timed("detour_bound"):
             return detour_bound(ctx.scenario, reference_m)
 
+    def relaxation(threshold_m: float) -> RelaxationBound:
+        with ctx.timed("relaxation_bound"):
+            return relaxation_bound(ctx.problem, threshold_m)
+
     gate = _Gate(ctx.scenario, proposals.longest_hop_estimate_m, opts.quality_slack, opts.learned_slack,
-                 detour if opts.detour_bound else None)
+                 detour if opts.detour_bound else None, relaxation if opts.relaxation_bound else None)
     best = None
     tried = repaired = 0
     routed: list = []
@@ -274,14 +313,16 @@ def arm2air(ctx: SolveContext) -> Result:
         # A certified bound may stop at any candidate; the estimate only once every hypothesis
         # (they come first) is polished or shown unable to beat the best: an estimate above the
         # optimum would pass the first fair one (val/000: a top-1 hypothesis 3 % short passed
-        # while hypothesis 2 polished to the optimum).
-        if gate.passed_by(best, learned=tried >= len(proposals.relays)):
+        # while hypothesis 2 polished to the optimum). The relaxation is solved then too, and
+        # again only before the topology search: the later candidates seldom gain, and each
+        # relaxation costs 20-90 ms.
+        if gate.passed_by(best, learned=tried >= len(proposals.relays), costly=tried == len(proposals.relays)):
             break
     ctx.solver["candidates_polished"] = tried - screen.skipped
     ctx.solver["candidates_screened_out"] = screen.skipped
     ctx.solver["candidates_repaired"] = repaired
     ctx.solver["topology_search"] = False
-    if not gate.passed_by(best):
+    if not gate.passed_by(best, costly=False):
         best = _adjust(ctx, best, screen)      # a few polishes, where a search costs seconds
     if not gate.passed_by(best) and not ctx.out_of_time("candidates"):
         ctx.solver["topology_search"] = True
@@ -306,7 +347,9 @@ def arm2air(ctx: SolveContext) -> Result:
             if best is not None and best.feasible and opts.topology_backend in CUTOFF_BACKENDS:
                 # Only a topology that would gain is of interest: where none exists the MILP
                 # says so from its bound, without searching for the best one (Delft: 0.8 s).
+                # Its hops are then no longer than the cutoff, and that prunes regions too.
                 options["cutoff"] = (1 - _MIN_GAIN) * best.metrics.d_max_m
+                sub = reach_pruned(sub, options["cutoff"])
             sol = ctx.mi(sub, opts.topology_backend, options=options)
             if sol.relays is None:
                 continue

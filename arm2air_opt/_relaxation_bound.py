@@ -1,0 +1,113 @@
+"""A certificate from the corridor model's convex relaxation: no chain has a longest hop of at
+most a threshold T.
+
+Every chain whose longest hop is at most T has relay i within i T of the gateway and within
+(N + 1 - i) T of the target, so hop h can only use the regions whose boxes come that close
+(reach pruning at T, much tighter than at r_max when T is near the straight-line bound). On
+that pruned model, the convex-hull form with its binaries relaxed to [0, 1] is the tightest
+convex relaxation of the disjunction (the perspective of each region) and a second-order cone
+program. If it has no point with D <= T, if pruning leaves a hop no region, or if its least D
+exceeds T, then the corridor model has no chain with a longest hop of at most T: its optimum
+is above T. The pipeline's quality gate asks for the T at which a verified chain would be
+good enough, and on most test maps whose chain is already optimal this settles it in
+20-40 ms, where the mixed-integer search took 0.1-0.2 s to say as much of a neighbourhood.
+
+(Rounding the relaxed solution to an assignment, tried on the 17 maps it did not settle, gave
+a chain no better than the pipeline's on 16: the relaxation certifies, it does not search.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ._conic_mip import ConicMIP, to_conic_mip
+from ._corridor_model import CorridorProblem, _box_distance
+
+__all__ = ["RelaxationBound", "reach_pruned", "relaxation_bound", "solve_relaxation"]
+
+# The relaxation's least D must exceed T by this share to count: an interior-point optimum is
+# accurate to about 1e-8 of the objective, so this keeps a near-tie from certifying.
+_MARGIN = 1e-6
+
+
+@dataclass(frozen=True)
+class RelaxationBound:
+    """``certified``: no chain of the corridor model has a longest hop of at most
+    ``threshold_m``; ``reason`` says why (``"reach"``: pruning leaves a hop no region;
+    ``"relaxation"``) or why not. ``relaxed_m``: the relaxation's least longest hop (None where
+    it has none or the solver could not tell)."""
+
+    threshold_m: float
+    certified: bool
+    reason: str
+    relaxed_m: float | None = None
+
+
+def reach_pruned(problem: CorridorProblem, threshold_m: float) -> CorridorProblem:
+    """``problem`` with every assignment dropped that no chain with hops of at most
+    ``threshold_m`` could use (hop h starts h hops from the gateway, ends N - h from the target)."""
+    d_g = _box_distance(problem.gateway, problem.region_lo, problem.region_hi)
+    d_t = _box_distance(problem.target, problem.region_lo, problem.region_hi)
+    hops = np.arange(problem.n_hops)[:, None]
+    slack = 1e-9 * (1.0 + threshold_m)
+    keep = (d_g[None] <= hops * threshold_m + slack) & (d_t[None] <= (problem.n_relays - hops) * threshold_m + slack)
+    return problem.with_allowed(keep, f"{problem.restriction}; reach at {threshold_m:.6g} m")
+
+
+def relaxation_bound(problem: CorridorProblem, threshold_m: float) -> RelaxationBound:
+    """Whether the corridor model's optimum is provably above ``threshold_m`` (see the module
+    docstring); a few tens of milliseconds."""
+    threshold_m = float(threshold_m)
+    pruned = reach_pruned(problem, threshold_m)
+    if pruned.empty_hops():
+        return RelaxationBound(threshold_m, True, "reach")
+    mip = to_conic_mip(pruned, "hull")
+    status, z = solve_relaxation(mip)
+    if status == "infeasible":
+        return RelaxationBound(threshold_m, True, "relaxation")
+    if status != "solved":
+        return RelaxationBound(threshold_m, False, "solver: " + status)
+    relaxed = float(z[mip.d_index])
+    if relaxed > threshold_m * (1 + _MARGIN):
+        return RelaxationBound(threshold_m, True, "relaxation", relaxed)
+    return RelaxationBound(threshold_m, False, "relaxation below the threshold", relaxed)
+
+
+def solve_relaxation(mip: ConicMIP) -> tuple[str, np.ndarray | None]:
+    """The continuous relaxation of ``mip`` (integrality dropped) by Clarabel: ("solved", z),
+    ("infeasible", None) on a certificate of infeasibility, or (Clarabel's status, None)."""
+    import clarabel
+
+    n = mip.n_vars
+    eye = sp.identity(n, format="csr")
+    eq = mip.row_lo == mip.row_hi
+    up = ~eq & np.isfinite(mip.row_hi)
+    down = ~eq & np.isfinite(mip.row_lo)
+    has_ub, has_lb = np.isfinite(mip.ub), np.isfinite(mip.lb)
+    # Clarabel's form: A z + s = b, s in the cones; a row a.z <= u is s = u - a.z >= 0.
+    blocks = [mip.M[eq], mip.M[up], -mip.M[down], eye[has_ub], -eye[has_lb]]
+    rhs = [mip.row_hi[eq], mip.row_hi[up], -mip.row_lo[down], mip.ub[has_ub], -mip.lb[has_lb]]
+    n_nonneg = int(up.sum() + down.sum() + has_ub.sum() + has_lb.sum())
+    cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(n_nonneg)]
+    for G, h, t in mip.cones:                      # (z[t], G z + h) in the second-order cone
+        blocks.append(-sp.vstack([eye[[t]], G]))
+        rhs.append(np.concatenate([[0.0], h]))
+        cones.append(clarabel.SecondOrderConeT(1 + G.shape[0]))
+    A = sp.vstack(blocks, format="csc")
+    b = np.concatenate(rhs)
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    try:
+        sol = clarabel.DefaultSolver(sp.csc_matrix((n, n)), np.asarray(mip.c, dtype=float), A, b, cones,
+                                     settings).solve()
+    except Exception as exc:         # a solver failure (a Rust panic arrives as an exception)
+        return f"failed: {type(exc).__name__}", None
+    status = str(sol.status)
+    if status == "Solved":
+        return "solved", np.asarray(sol.x)
+    if status == "PrimalInfeasible":
+        return "infeasible", None
+    return status, None
