@@ -69,7 +69,8 @@ class RefineOptions:
     # certified; the detour bound costs a few ms, once, when a chain misses the other).
     detour_bound: bool = True
     # And the corridor model's convex relaxation (``_relaxation_bound``, certified; 20-90 ms,
-    # tried once every proposal is polished, before the learned estimate is trusted).
+    # tried once every proposal is polished and after each topology step that gains, before the
+    # learned estimate is trusted).
     relaxation_bound: bool = True
     # Topology search: (chain-index window, overlap-graph rings) of each restriction tried,
     # in turn while each gains. One ring from the start: on the validation split the ring-less

@@ -15,7 +15,7 @@ Methods (by name):
   straight-line bound, or the detour bound around buildings too tall to overfly, see
   ``_detour_bound``, both valid for every verified chain; or the corridor model's convex
   relaxation, ``_relaxation_bound``, valid for the corridor model's chains, solved once every
-  proposal is polished and again before a topology search), or within
+  proposal is polished and again after each topology step that gains), or within
   ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
   uncertified, and only once every proposal is polished; ``solver["gate"]`` says which).
   When no candidate passes, even after endpoint adjustment of the best one, a topology
@@ -220,8 +220,8 @@ class _Gate:
         if costly and self._relaxation is not None and d not in self._relaxed:
             threshold = self._threshold(d)
             # A relaxation that had a point below T0 has one below every T >= T0 (its pruning
-            # only loosens), so such a threshold need not be tried again.
-            if not any(not c.certified and c.relaxed_m is not None and threshold >= c.threshold_m
+            # only loosens), so such a threshold need not be tried again, nor one a hair below.
+            if not any(not c.certified and c.relaxed_m is not None and threshold >= c.threshold_m * (1 - 1e-4)
                        for c in self._relaxed.values()):
                 check = self._relaxed[d] = self._relaxation(threshold)
                 if check.certified:
@@ -314,8 +314,7 @@ def arm2air(ctx: SolveContext) -> Result:
         # (they come first) is polished or shown unable to beat the best: an estimate above the
         # optimum would pass the first fair one (val/000: a top-1 hypothesis 3 % short passed
         # while hypothesis 2 polished to the optimum). The relaxation is solved then too, and
-        # again only before the topology search: the later candidates seldom gain, and each
-        # relaxation costs 20-90 ms.
+        # not for the later candidates: they seldom gain, and each relaxation costs 20-90 ms.
         if gate.passed_by(best, learned=tried >= len(proposals.relays), costly=tried == len(proposals.relays)):
             break
     ctx.solver["candidates_polished"] = tried - screen.skipped
@@ -324,7 +323,10 @@ def arm2air(ctx: SolveContext) -> Result:
     ctx.solver["topology_search"] = False
     if not gate.passed_by(best, costly=False):
         best = _adjust(ctx, best, screen)      # a few polishes, where a search costs seconds
-    if not gate.passed_by(best) and not ctx.out_of_time("candidates"):
+    # Not the relaxation again here: solved again for a chain a little better than the one it
+    # missed for, it passed on none of the 3 validation maps where that happened (20-130 ms
+    # each); after a topology step that gains it may pass (5 of the 9 maps searched there).
+    if not gate.passed_by(best, costly=False) and not ctx.out_of_time("candidates"):
         ctx.solver["topology_search"] = True
         # Near the best chain (else the warm start) and the caller's prior, if any. Not the
         # warm start besides: it is one of the candidates the best chain already stands for
