@@ -6,7 +6,10 @@ Three kinds:
   NLP polish of the coarse chain (``solve(method="nlp", warm_start=CoarseChainStart())``,
   ~50 ms), falling back to the full pipeline from the same start when that fails.
 - ``communication`` (communication fine-tuning, and the held-out evaluation): the
-  bottleneck-optimal chain of the corridor model (``solve(method="micp")``).
+  bottleneck-optimal chain of the corridor model (``solve(method="micp")``). Where the solve
+  ends at its time limit with an incumbent, not a certified optimum, it is solved once more
+  with ``_RETRY_FACTOR`` times the limit; an entry cached uncertified without that retry is
+  solved again. The record says whether it is certified (``certified``) and ``retried``.
 - ``pipeline`` (the hypotheses' training): the full refinement from the coarse start
   (``solve(method="arm2air", warm_start=CoarseChainStart())``), about 2 s a map; on the test
   maps it reaches the certified corridor optimum within 0.01 %, so it stands in for
@@ -46,6 +49,10 @@ __all__ = ["TEACHER_KINDS", "Teacher", "TeacherSettings", "teacher_key", "solve_
 
 TEACHER_KINDS = ("geometric", "communication", "pipeline")
 _FORMAT = 1
+# An uncertified communication teacher (SCIP's incumbent at its limit, on a slow or busy
+# machine) is solved once more with this many times the limit. Not part of the cache key, so
+# the certified entries already cached stay valid.
+_RETRY_FACTOR = 4.0
 
 
 @dataclass(frozen=True)
@@ -117,9 +124,14 @@ def solve_teacher(scenario: ao.Scenario, kind: str, settings: TeacherSettings | 
     else:
         raise InputError("kind", kind, f"must be one of {TEACHER_KINDS}")
     chosen = None
+    retried = False
     for plan in plans:
         try:
             res = ao.solve(scenario, time_limit=settings.time_limit_s, **plan)
+            if kind == "communication" and res.feasible and not res.solver.get("certified", False):
+                tries.append({"method": plan["method"], "status": res.status.value, "message": res.message[:200]})
+                retried = True
+                res = ao.solve(scenario, time_limit=_RETRY_FACTOR * settings.time_limit_s, **plan)
         except Exception as exc:  # a failing solver leaves this map without a teacher
             tries.append({"method": plan["method"], "status": "error", "message": str(exc)[:200]})
             continue
@@ -127,7 +139,8 @@ def solve_teacher(scenario: ao.Scenario, kind: str, settings: TeacherSettings | 
         if res.chain is not None and ao.evaluate(scenario, res.chain).feasible:  # our own re-check
             chosen = res
             break
-    rec = {"kind": kind, "solve_time_s": round(time.perf_counter() - t0, 4), "tries": tries, "relays": None}
+    rec = {"kind": kind, "solve_time_s": round(time.perf_counter() - t0, 4), "tries": tries, "relays": None,
+           "retried": retried}
     if chosen is not None:
         m = ao.evaluate(scenario, chosen.chain)
         rec.update(relays=np.asarray(chosen.chain[1:-1]).tolist(), method=chosen.method,
@@ -170,6 +183,13 @@ def _write(npz: Path, side: Path, rec: dict, spec: dict) -> None:
     os.replace(tmp, npz)
 
 
+def _worth_retrying(rec: dict) -> bool:
+    """A cached communication teacher that is an incumbent, not a certified optimum, and was
+    cached before the longer second solve existed."""
+    return rec.get("kind") == "communication" and rec.get("relays") is not None \
+        and not rec.get("certified", False) and not rec.get("retried", False)
+
+
 def _spec(scn: ao.Scenario) -> dict:
     p = scn.provenance
     return {"family": p.family, "seed": p.seed, "split": p.split, "relays": scn.relays,
@@ -192,7 +212,7 @@ def build_teachers(scenarios, kind: str, *, settings: TeacherSettings | None = N
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     paths = [_paths(cache, kind, teacher_key(s, kind, settings)) for s in scenarios]
     records: list[dict | None] = [_read(*p) for p in paths]
-    todo = [i for i, r in enumerate(records) if r is None]
+    todo = [i for i, r in enumerate(records) if r is None or _worth_retrying(r)]
     t0 = time.perf_counter()
     if todo:
         jobs = [(ao.scenario_to_dict(scenarios[i]), kind, dataclasses.asdict(settings)) for i in todo]
