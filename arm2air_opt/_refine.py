@@ -188,6 +188,10 @@ class _Gate:
         self.relaxation_m: float | None = None              # the largest threshold certified
 
     @property
+    def relaxation_tried(self) -> bool:
+        return bool(self._relaxed)
+
+    @property
     def certified_m(self) -> float:
         return max(self.straight_line_m, self.detour_m or 0.0, self.relaxation_m or 0.0)
 
@@ -226,7 +230,8 @@ class _Gate:
                 check = self._relaxed[d] = self._relaxation(threshold)
                 if check.certified:
                     self.relaxation_m = max(self.relaxation_m or 0.0, check.threshold_m)
-                    return "relaxation bound (certified for the corridor model)"
+                    if self._within(d, self.relaxation_m, self.slack):
+                        return "relaxation bound (certified for the corridor model)"
         if learned and self.estimate_m is not None and self.learned_slack is not None \
                 and self._within(d, max(self.estimate_m, self.certified_m), self.learned_slack):
             return "learned estimate (uncertified)"
@@ -326,7 +331,8 @@ def arm2air(ctx: SolveContext) -> Result:
     # Not the relaxation again here: solved again for a chain a little better than the one it
     # missed for, it passed on none of the 3 validation maps where that happened (20-130 ms
     # each); after a topology step that gains it may pass (5 of the 9 maps searched there).
-    if not gate.passed_by(best, costly=False) and not ctx.out_of_time("candidates"):
+    # It is solved here only where no hypothesis gave a feasible chain to solve it for.
+    if not gate.passed_by(best, costly=not gate.relaxation_tried) and not ctx.out_of_time("candidates"):
         ctx.solver["topology_search"] = True
         # Near the best chain (else the warm start) and the caller's prior, if any. Not the
         # warm start besides: it is one of the candidates the best chain already stands for

@@ -75,3 +75,44 @@ def test_without_the_relaxation_the_gate_does_not_pass_there(certified_val_map):
 def test_the_option_is_checked():
     with pytest.raises(ao.InputError, match="relaxation_bound"):
         RefineOptions(relaxation_bound=1)
+
+
+def _gate_with(relaxation, detour=None):
+    from arm2air_opt._refine import _Gate
+    scn = wall_scenario()
+    return scn, _Gate(scn, None, RefineOptions().quality_slack, None, detour, relaxation)
+
+
+def _cand(d):
+    from types import SimpleNamespace
+    return SimpleNamespace(feasible=True, metrics=SimpleNamespace(d_max_m=d))
+
+
+def test_the_gate_solves_the_relaxation_only_when_allowed_once_per_chain_and_not_where_it_must_fail():
+    calls = []
+    optimum = 11.0
+
+    def fake(threshold):
+        calls.append(threshold)
+        certified = threshold < optimum          # the corridor optimum is 11 m
+        return ao.RelaxationBound(threshold, certified, "relaxation", None if certified else 0.9 * threshold)
+
+    scn, gate = _gate_with(fake)
+    assert gate.passed_by(_cand(12.0), costly=False) is None and calls == []
+    assert gate.passed_by(_cand(12.0)) is None and len(calls) == 1        # T(12) is above 11: missed
+    assert gate.passed_by(_cand(12.0)) is None and len(calls) == 1        # the same chain: not again
+    assert gate.passed_by(_cand(12.5)) is None and len(calls) == 1        # a longer one must miss too
+    passed = gate.passed_by(_cand(11.05))                                 # T(11.05) < 11: certified
+    assert passed == "relaxation bound (certified for the corridor model)" and len(calls) == 2
+    assert calls[-1] < 11.05 and gate.relaxation_m == calls[-1]
+    capacity = scn.channel.capacity_bps
+    assert capacity(11.05) >= (1 - gate.slack) * capacity(gate.relaxation_m)
+    # a shorter chain passes on that bound without another solve
+    assert gate.passed_by(_cand(11.0)) is not None and len(calls) == 2
+
+
+def test_a_certificate_the_chain_does_not_meet_does_not_pass_it():
+    # a relaxation that certifies only a threshold far below the one asked for
+    scn, gate = _gate_with(lambda threshold: ao.RelaxationBound(0.5 * threshold, True, "relaxation"))
+    assert gate.passed_by(_cand(12.0)) is None
+    assert gate.relaxation_m is not None and gate.relaxation_m < 7.0
