@@ -186,6 +186,7 @@ class _Gate:
         self._relaxation = relaxation   # threshold -> RelaxationBound; None: not used
         self._relaxed: dict[float, RelaxationBound] = {}    # by the longest hop it was asked for
         self.relaxation_m: float | None = None              # the largest threshold certified
+        self.decided: str | None = None                     # the bound of the last pass
 
     @property
     def relaxation_tried(self) -> bool:
@@ -208,7 +209,15 @@ class _Gate:
     def passed_by(self, cand: Candidate | None, *, learned: bool = True, costly: bool = True) -> str | None:
         """Which bound lets ``cand`` skip the topology search (None: none). ``learned``:
         whether the estimate may decide yet; ``costly``: whether the relaxation may be solved
-        (20-90 ms) for a longest hop not yet checked."""
+        (20-90 ms) for a longest hop not yet checked. The last pass is remembered
+        (``decided``): the final endpoint adjustment may trade a hair of longest hop for a
+        better objective, and the record then still says what stopped the search."""
+        label = self._passing(cand, learned, costly)
+        if label is not None:
+            self.decided = label
+        return label
+
+    def _passing(self, cand: Candidate | None, learned: bool, costly: bool) -> str | None:
         if cand is None or not cand.feasible:
             return None
         d = cand.metrics.d_max_m
@@ -238,7 +247,7 @@ class _Gate:
         return None
 
     def record(self, solver: dict, best: Candidate | None) -> None:
-        passed = self.passed_by(best, costly=False)
+        passed = self.passed_by(best, costly=False) or self.decided
         solver["bound_m"] = {"straight_line": self.straight_line_m, "detour": self.detour_m,
                              "relaxation": self.relaxation_m}
         feasible = best is not None and best.feasible

@@ -116,3 +116,22 @@ def test_a_certificate_the_chain_does_not_meet_does_not_pass_it():
     scn, gate = _gate_with(lambda threshold: ao.RelaxationBound(0.5 * threshold, True, "relaxation"))
     assert gate.passed_by(_cand(12.0)) is None
     assert gate.relaxation_m is not None and gate.relaxation_m < 7.0
+
+
+def test_the_record_keeps_the_pass_that_stopped_the_search():
+    calls = []
+
+    def fake(threshold):
+        calls.append(threshold)
+        return ao.RelaxationBound(threshold, True, "relaxation")
+
+    scn, gate = _gate_with(fake)
+    assert gate.passed_by(_cand(11.0)) == "relaxation bound (certified for the corridor model)"
+    # the final adjustment's chain: a hair longer (a better objective), just short of the bound
+    solver = {}
+    longer = _cand(11.0 * (1 + 1e-6))
+    assert gate.passed_by(longer, costly=False) is None
+    gate.record(solver, longer)
+    assert solver["gate"]["passed_by"] == "relaxation bound (certified for the corridor model)"
+    assert solver["certified_capacity_share"] < 1 - gate.slack
+    assert solver["bound_m"]["relaxation"] == calls[0]
