@@ -2,8 +2,9 @@
 second-order-cone program, ``ConicMIP``, that every algebraic backend translates.
 
 The rows are written a block at a time with numpy (one block per hop or per relay end), not
-one row at a time: on a full comm-holdout map (348 assignments, 3,283 big-M rows) that takes
-the writer from about 60 ms to a few, and the topology search writes a model on every call.
+one row at a time: on a full comm-holdout map (348 assignments, 3,283 big-M rows) that took
+the writer from 60 ms to 7 ms (the hull form: 91 ms to 13 ms), and the topology search
+writes a model on every call.
 """
 
 from __future__ import annotations

@@ -9,22 +9,26 @@ convex relaxation of the disjunction (the perspective of each region) and a seco
 program. If it has no point with D <= T, if pruning leaves a hop no region, or if its least D
 exceeds T, then the corridor model has no chain with a longest hop of at most T: its optimum
 is above T. The pipeline's quality gate asks for the T at which a verified chain would be
-good enough, and on most test maps whose chain is already optimal this settles it in
+good enough; on 22 of the 39 test maps this settled it for the pipeline's chain, in
 20-40 ms, where the mixed-integer search took 0.1-0.2 s to say as much of a neighbourhood.
 
-(Rounding the relaxed solution to an assignment, tried on the 17 maps it did not settle, gave
-a chain no better than the pipeline's on 16: the relaxation certifies, it does not search.)
+Rounding the relaxed solution to an assignment, on the maps it did not settle, seldom beat
+the pipeline's chain (each hop to its largest binary: 1 of 17 maps; 30 paths sampled from
+the relaxed flow over the region graph: 3 of 13, in 70-140 ms), so it is not used: here the
+relaxation certifies, it does not search.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from numbers import Real
 
 import numpy as np
 import scipy.sparse as sp
 
 from ._conic_mip import ConicMIP, to_conic_mip
 from ._corridor_model import CorridorProblem, _box_distance
+from ._errors import InputError
 
 __all__ = ["RelaxationBound", "reach_pruned", "relaxation_bound", "solve_relaxation"]
 
@@ -46,9 +50,17 @@ class RelaxationBound:
     relaxed_m: float | None = None
 
 
+def _checked_threshold(threshold_m) -> float:
+    if isinstance(threshold_m, bool) or not isinstance(threshold_m, Real) or not np.isfinite(threshold_m) \
+            or threshold_m <= 0:
+        raise InputError("threshold_m", threshold_m, "must be a positive number of metres")
+    return float(threshold_m)
+
+
 def reach_pruned(problem: CorridorProblem, threshold_m: float) -> CorridorProblem:
     """``problem`` with every assignment dropped that no chain with hops of at most
     ``threshold_m`` could use (hop h starts h hops from the gateway, ends N - h from the target)."""
+    threshold_m = _checked_threshold(threshold_m)
     d_g = _box_distance(problem.gateway, problem.region_lo, problem.region_hi)
     d_t = _box_distance(problem.target, problem.region_lo, problem.region_hi)
     hops = np.arange(problem.n_hops)[:, None]
@@ -60,7 +72,7 @@ def reach_pruned(problem: CorridorProblem, threshold_m: float) -> CorridorProble
 def relaxation_bound(problem: CorridorProblem, threshold_m: float) -> RelaxationBound:
     """Whether the corridor model's optimum is provably above ``threshold_m`` (see the module
     docstring); a few tens of milliseconds."""
-    threshold_m = float(threshold_m)
+    threshold_m = _checked_threshold(threshold_m)
     pruned = reach_pruned(problem, threshold_m)
     if pruned.empty_hops():
         return RelaxationBound(threshold_m, True, "reach")

@@ -72,9 +72,16 @@ def test_without_the_relaxation_the_gate_does_not_pass_there(certified_val_map):
     assert res.solver["bound_m"]["relaxation"] is None and res.solver["relaxation_checks"] == []
 
 
-def test_the_option_is_checked():
+def test_the_option_and_the_threshold_are_checked():
     with pytest.raises(ao.InputError, match="relaxation_bound"):
         RefineOptions(relaxation_bound=1)
+    scn = wall_scenario()
+    problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
+    for bad in (0.0, -1.0, float("nan"), True, "9"):
+        with pytest.raises(ao.InputError, match="threshold_m"):
+            relaxation_bound(problem, bad)
+        with pytest.raises(ao.InputError, match="threshold_m"):
+            reach_pruned(problem, bad)
 
 
 def _gate_with(relaxation, detour=None):
