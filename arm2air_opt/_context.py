@@ -60,11 +60,12 @@ class RefineOptions:
     # assignment's cone bound (m, ``_assignment_bound``), plus ``rank_surprise_weight`` times
     # -log of the start's probability of the proposal (where it gives one). Selected on the
     # validation split by `python -m studies.tune_rank` with the shipped learned start and the
-    # certified teachers: top-1 relay RMSE 2.41 m there (0.3 / 0 / 0: 2.61 m; the score
-    # head's rank 3.44 m; the straight chain 3.13 m).
-    rank_violation_weight: float | None = 0.3
-    rank_bound_weight: float = 0.5
-    rank_surprise_weight: float = 2.0
+    # certified teachers (30 of 30): top-1 relay RMSE 2.47 m there (0.3 / 0.5 / 2, selected
+    # while one teacher was an uncertified incumbent: 2.57 m; the score head's rank 3.45 m;
+    # the straight chain 3.08 m).
+    rank_violation_weight: float | None = 0.1
+    rank_bound_weight: float = 1.0
+    rank_surprise_weight: float = 1.0
     # Whether the gate may use the detour bound besides the straight-line bound (both are
     # certified; the detour bound costs a few ms, once, when a chain misses the other).
     detour_bound: bool = True
