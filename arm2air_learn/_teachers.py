@@ -131,7 +131,7 @@ def solve_teacher(scenario: ao.Scenario, kind: str, settings: TeacherSettings | 
             if kind == "communication" and res.feasible and not res.solver.get("certified", False):
                 tries.append({"method": plan["method"], "status": res.status.value, "message": res.message[:200]})
                 retried = True
-                res = ao.solve(scenario, time_limit=_RETRY_FACTOR * settings.time_limit_s, **plan)
+                res = _longer_solve(scenario, plan, settings, res, tries)
         except Exception as exc:  # a failing solver leaves this map without a teacher
             tries.append({"method": plan["method"], "status": "error", "message": str(exc)[:200]})
             continue
@@ -147,6 +147,17 @@ def solve_teacher(scenario: ao.Scenario, kind: str, settings: TeacherSettings | 
                    status=chosen.status.value, c_bot_bps=float(m.c_bot_bps), d_max_m=float(m.d_max_m),
                    certified=bool(chosen.solver.get("certified", False)))
     return rec
+
+
+def _longer_solve(scenario: ao.Scenario, plan: dict, settings: TeacherSettings, first, tries: list):
+    """The same solve with ``_RETRY_FACTOR`` times the limit; the first result is kept where
+    the second fails or finds nothing feasible."""
+    try:
+        longer = ao.solve(scenario, time_limit=_RETRY_FACTOR * settings.time_limit_s, **plan)
+    except Exception as exc:
+        tries.append({"method": plan["method"], "status": "error", "message": str(exc)[:200]})
+        return first
+    return longer if longer.feasible else first
 
 
 def _solve_job(job: tuple[dict, str, dict]) -> dict:

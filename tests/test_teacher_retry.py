@@ -59,3 +59,20 @@ def test_an_entry_cached_uncertified_without_the_retry_is_solved_again(monkeypat
     build_teachers([scn], "communication", settings=settings, cache_dir=tmp_path, workers=1, progress=False)
     assert fake.limits == []
     np.testing.assert_allclose(again[0].relays, detour_chain(scn)[1:-1])
+
+
+def test_the_incumbent_is_kept_when_the_longer_solve_fails(monkeypatch):
+    scn = wall_scenario()
+    fake = _FakeMicp(scn)
+
+    def failing_second(scenario, *, time_limit, method, **kw):
+        if fake.limits:
+            fake.limits.append(time_limit)
+            raise RuntimeError("the solver crashed")
+        return fake(scenario, time_limit=time_limit, method=method, **kw)
+
+    monkeypatch.setattr(_teachers.ao, "solve", failing_second)
+    rec = solve_teacher(scn, "communication", TeacherSettings(time_limit_s=2.0))
+    assert fake.limits == [2.0, 2.0 * _teachers._RETRY_FACTOR]
+    assert rec["relays"] is not None and rec["certified"] is False and rec["retried"] is True
+    assert any(t["status"] == "error" for t in rec["tries"])
