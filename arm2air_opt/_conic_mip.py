@@ -67,6 +67,10 @@ class ConicMIP:
         return relays, assignment
 
 
+def _cat(parts: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
 class _Rows:
     """Sparse linear rows lo <= sum_j a_j z_j <= hi, appended a block at a time. A block gives
     each entry's row within the block, its column and its value."""
@@ -94,13 +98,11 @@ class _Rows:
         self.add(np.repeat(np.arange(k), w), cols, vals, np.broadcast_to(np.asarray(lo, dtype=float), (k,)), hi)
 
     def matrix(self, n: int) -> sp.csr_matrix:
-        cat = (lambda parts: np.concatenate(parts) if parts else np.zeros(0))
-        return sp.csr_matrix((cat(self._vals), (cat(self._rows).astype(np.int64), cat(self._cols).astype(np.int64))),
+        return sp.csr_matrix((_cat(self._vals), (_cat(self._rows).astype(np.int64), _cat(self._cols).astype(np.int64))),
                              shape=(self.count, n))
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        cat = (lambda parts: np.concatenate(parts) if parts else np.zeros(0))
-        return cat(self._lo), cat(self._hi)
+        return _cat(self._lo), _cat(self._hi)
 
 
 def _overlap_rows(rows: _Rows, y_from: np.ndarray, y_to: np.ndarray, allowed_from: np.ndarray,

@@ -185,8 +185,12 @@ class _Gate:
         self.detour_m: float | None = None
         self._relaxation = relaxation   # threshold -> RelaxationBound; None: not used
         self._relaxed: dict[float, RelaxationBound] = {}    # by the longest hop it was asked for
-        self.relaxation_m: float | None = None              # the largest threshold certified
         self.decided: str | None = None                     # the bound of the last pass
+
+    @property
+    def relaxation_m(self) -> float | None:
+        """The largest threshold a relaxation certified (None: none)."""
+        return max((c.threshold_m for c in self._relaxed.values() if c.certified), default=None)
 
     @property
     def relaxation_tried(self) -> bool:
@@ -237,10 +241,8 @@ class _Gate:
             if not any(not c.certified and c.relaxed_m is not None and threshold >= c.threshold_m * (1 - 1e-4)
                        for c in self._relaxed.values()):
                 check = self._relaxed[d] = self._relaxation(threshold)
-                if check.certified:
-                    self.relaxation_m = max(self.relaxation_m or 0.0, check.threshold_m)
-                    if self._within(d, self.relaxation_m, self.slack):
-                        return "relaxation bound (certified for the corridor model)"
+                if check.certified and self._within(d, self.relaxation_m, self.slack):
+                    return "relaxation bound (certified for the corridor model)"
         if learned and self.estimate_m is not None and self.learned_slack is not None \
                 and self._within(d, max(self.estimate_m, self.certified_m), self.learned_slack):
             return "learned estimate (uncertified)"
