@@ -243,11 +243,16 @@ def query_skeleton(scenario: ao.Scenario, skeletons, n_nodes=None, *, k: int | N
 
 def _best_aligned(scenario: ao.Scenario, p_hat: np.ndarray) -> tuple[int, np.ndarray]:
     chains = align_many(p_hat, scenario)                                    # (M, N+2, 3)
-    metrics = ao.evaluate_many(scenario, chains)
-    blocked = np.sum(~metrics.hop_los, axis=1)                              # (M,)
+    # The verifier's LoS test alone (evaluate_many's other metrics are not needed here and
+    # cost as much again): hops blocked at the scenario's clearance, as evaluate_many judges.
+    hops = chains.shape[1] - 1
+    seg, _ = ao.segments_blocked(chains[:, :-1].reshape(-1, 3), chains[:, 1:].reshape(-1, 3), scenario.obstacles,
+                                 ao.LOS_TOL_M - scenario.clearance_m)
+    blocked = np.bincount(np.unique(seg) // hops, minlength=len(chains))   # (M,)
+    d_max = np.linalg.norm(np.diff(chains, axis=1), axis=2).max(axis=1)     # (M,)
     u, v, _ = _horizontal_axis(scenario)
     lateral = np.abs((chains[:, 1:-1, :2] - scenario.gateway[:2]) @ v)      # (M, N)
-    order = np.lexsort((lateral.max(axis=1), metrics.d_max_m, blocked))     # last key first
+    order = np.lexsort((lateral.max(axis=1), d_max, blocked))               # last key first
     return int(order[0]), chains[order[0]]
 
 

@@ -85,11 +85,16 @@ class RefineOptions:
     topology_backend_options: dict = field(default_factory=lambda: {"oa_rounds": 1})
     mi_form: str = "bigm"
     adjust_rounds: int = 3
+    # Whether a chain that passed the gate before any topology search is still adjusted (one
+    # polish more, about 15 ms). Selected on the validation split: without it the median solve
+    # took 0.094 s instead of 0.107 s, and 2 of 30 maps ended 0.14-0.20 % lower in bottleneck
+    # (the gate's certificate already holds them within ``quality_slack``).
+    adjust_passed: bool = False
 
     def __post_init__(self) -> None:
         if self.topology_backend not in BACKENDS:
             raise InputError("topology_backend", self.topology_backend, f"must be one of {list(BACKENDS)}")
-        for name in ("detour_bound", "relaxation_bound"):
+        for name in ("detour_bound", "relaxation_bound", "adjust_passed"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(name, getattr(self, name), "must be True or False")
         if not isinstance(self.weights, NLPWeights):

@@ -316,8 +316,13 @@ def _broadphase(starts, ends, obstacles: ObstacleSet, tol: float):
         seg_hi = np.maximum(p, q)
         # only the parts that meet the chunk's own bounding box (a city is large, a chain is not)
         near = np.flatnonzero(np.all((seg_hi.max(axis=0) > box_lo) & (seg_lo.min(axis=0) < box_hi), axis=1))
-        overlap = np.all((seg_hi[:, None, :] > box_lo[near][None]) & (seg_lo[:, None, :] < box_hi[near][None]), axis=2)
-        s, k = np.nonzero(overlap)
+        # x first over all pairs, then y and z over the pairs left: most pairs leave at x, and
+        # this avoids the (segments, parts, 3) temporaries
+        s, k = np.nonzero((seg_hi[:, None, 0] > box_lo[near, 0]) & (seg_lo[:, None, 0] < box_hi[near, 0]))
+        for axis in (1, 2):
+            part = near[k]
+            keep = (seg_hi[s, axis] > box_lo[part, axis]) & (seg_lo[s, axis] < box_hi[part, axis])
+            s, k = s[keep], k[keep]
         seg_out.append(s + lo)
         part_out.append(near[k])
     return np.concatenate(seg_out), np.concatenate(part_out)

@@ -382,7 +382,8 @@ def arm2air(ctx: SolveContext) -> Result:
             best = better(best, found)
             if gate.passed_by(best) or not gained:
                 break           # good enough, or the neighbourhood holds nothing better
-    best = _adjust(ctx, best, screen)
+    if ctx.solver["topology_search"] or opts.adjust_passed:
+        best = _adjust(ctx, best, screen)
     if best is not None:
         ctx.solver["winner"] = best.label
         gate.record(ctx.solver, best)

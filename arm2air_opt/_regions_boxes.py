@@ -18,6 +18,9 @@ __all__: list[str] = []
 _MERGE_M = 1e-9             # m: grid coordinates closer than this are one coordinate
 # Cells of the coordinate-compressed box grid (bool grid + int64 prefix sums: ~9 bytes each)
 _MAX_GRID_CELLS = 40_000_000
+# Cells scanned at a time for the next uncovered seed (the first in flat order, as a scan of
+# the whole grid would find, without rescanning the covered prefix for every seed)
+_SEED_SCAN = 4096
 
 
 def _inflated_boxes(scn: Scenario, margin: float, d_lo, d_hi) -> tuple[np.ndarray, np.ndarray]:
@@ -60,22 +63,27 @@ def _free_boxes(d_lo, d_hi, p_lo, p_hi, deadline: float | None = None) -> tuple[
         for k in order:  # growing an axis fully before the next leaves a box no face of which can move
             j, m = [x for x in range(3) if x != k]
             pk = along[k]
+            # occupied cells of the box's cross-section in the layers before each index:
+            # non-decreasing, and flat exactly over the free layers next to the box
             slab = pk[:, hi[j], hi[m]] - pk[:, lo[j], hi[m]] - pk[:, hi[j], lo[m]] + pk[:, lo[j], lo[m]]
-            layer = np.diff(slab)  # occupied cells in each layer of the box's cross-section
-            up = np.flatnonzero(layer[hi[k]:])
-            down = np.flatnonzero(layer[: lo[k]])
-            hi[k] = hi[k] + up[0] if len(up) else shape[k]
-            lo[k] = down[-1] + 1 if len(down) else 0
+            hi[k] = int(np.searchsorted(slab, slab[hi[k]], side="right")) - 1
+            lo[k] = int(np.searchsorted(slab, slab[lo[k]], side="left"))
         return lo + hi
 
     covered = occ.copy()
+    flat = covered.reshape(-1)        # a view: covering a box shows here
     found = []
+    cursor = 0                        # every cell before it is covered, and stays so
     while True:
         _check_deadline(deadline, "the box decomposition")
-        seeds = np.flatnonzero(~covered)
-        if len(seeds) == 0:
+        free = np.flatnonzero(~flat[cursor:cursor + _SEED_SCAN])
+        while len(free) == 0 and cursor + _SEED_SCAN < flat.size:
+            cursor += _SEED_SCAN
+            free = np.flatnonzero(~flat[cursor:cursor + _SEED_SCAN])
+        if len(free) == 0:
             break
-        cell = np.unravel_index(seeds[0], shape)
+        cursor += int(free[0])
+        cell = np.unravel_index(cursor, shape)
         for order in ((0, 1, 2), (1, 0, 2)):  # long streets along x and along y
             box = grow(cell, order)
             found.append(box)

@@ -99,6 +99,10 @@ def solve_relaxation(mip: ConicMIP) -> tuple[str, np.ndarray | None]:
     up = ~eq & np.isfinite(mip.row_hi)
     down = ~eq & np.isfinite(mip.row_lo)
     has_ub, has_lb = np.isfinite(mip.ub), np.isfinite(mip.lb)
+    if mip.ub_implied is not None:
+        has_ub &= ~mip.ub_implied
+    if mip.lb_implied is not None:
+        has_lb &= ~mip.lb_implied
     # Clarabel's form: A z + s = b, s in the cones; a row a.z <= u is s = u - a.z >= 0.
     blocks = [mip.M[eq], mip.M[up], -mip.M[down], eye[has_ub], -eye[has_lb]]
     rhs = [mip.row_hi[eq], mip.row_hi[up], -mip.row_lo[down], mip.ub[has_ub], -mip.lb[has_lb]]

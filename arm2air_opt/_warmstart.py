@@ -128,13 +128,23 @@ def propose_all(warm_start, scenario: Scenario) -> Proposals:
 # cache). The allowance leaves room above that for a slower machine.
 COLD_LOAD_ALLOWANCE_S = 3.0
 _loaded_once = False
+# The group's entry points, by name, scanned once per process: the scan reads every installed
+# distribution's metadata (13 ms a call here, as much as a forward pass of the model).
+_registered: list | None = None
+
+
+def _registered_providers() -> list:
+    global _registered
+    if _registered is None:
+        _registered = sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name)
+    return _registered
 
 
 def default_warm_start() -> WarmStart:
     """The best start available: the first registered provider that loads, else the
     coarse chain."""
     global _loaded_once
-    for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+    for ep in _registered_providers():
         try:
             start = ep.load()()
         except Exception as exc:  # a broken optional provider must not break solve()

@@ -72,3 +72,19 @@ def test_with_one_region_per_hop_the_relaxation_is_the_cone_program(wall, form):
     status, z = solve_relaxation(mip)
     assert status == "solved"
     assert z[mip.d_index] == pytest.approx(assignment_bound(problem, assignment).longest_hop_m, rel=1e-6)
+
+
+@pytest.mark.parametrize("form", ["bigm", "hull"])
+def test_the_relaxation_leaves_out_only_bounds_that_the_rows_imply(wall, form):
+    from dataclasses import replace
+
+    scn, problem, chain, assignment = wall
+    mip = to_conic_mip(problem, form)
+    assert mip.ub_implied[mip.y_index].all() and not mip.lb_implied[mip.y_index].any()
+    assert not (mip.lb_implied[mip.x_index].any() or mip.ub_implied[mip.x_index].any())
+    lean, z = solve_relaxation(mip)
+    full, z_full = solve_relaxation(replace(mip, lb_implied=None, ub_implied=None))
+    assert lean == full == "solved"
+    assert z[mip.d_index] == pytest.approx(z_full[mip.d_index], rel=1e-7)
+    # the bounds left out hold at the relaxed solution all the same
+    assert np.all(z <= mip.ub + 1e-7) and np.all(z >= mip.lb - 1e-7)

@@ -339,6 +339,7 @@ def test_default_warm_start_falls_back_to_the_coarse_chain(monkeypatch):
     import arm2air_opt._warmstart as ws
 
     monkeypatch.setattr(ws, "entry_points", lambda group: [])
+    monkeypatch.setattr(ws, "_registered", None)
     assert isinstance(ws.default_warm_start(), ao.CoarseChainStart)
 
 

@@ -149,6 +149,25 @@ def test_refine_options_check_the_slacks():
         ao.RefineOptions(learned_slack=2.0)
     with pytest.raises(ao.InputError, match="quality_slack"):
         ao.RefineOptions(quality_slack="3 %")
+    with pytest.raises(ao.InputError, match="adjust_passed"):
+        ao.RefineOptions(adjust_passed="yes")
+
+
+def test_a_chain_that_passed_the_gate_is_adjusted_only_when_asked():
+    """Validation map 7 passes the gate with a hypothesis; adjusting it would still gain a
+    little bottleneck, for one polish more."""
+    pytest.importorskip("arm2air_learn")
+    scn = ao.split_scenarios("val")[7]
+    plain = ao.solve(scn, time_limit=60)
+    adjusted = ao.solve(scn, time_limit=60, options=ao.RefineOptions(adjust_passed=True))
+    for res in (plain, adjusted):
+        assert res.feasible and not res.solver["topology_search"], res.solver
+    assert "adjusted" not in plain.solver["winner"]
+    assert adjusted.solver["winner"].endswith("+ adjusted")
+    assert adjusted.solver["nlp_solves"] > plain.solver["nlp_solves"]
+    assert adjusted.metrics.c_bot_bps > plain.metrics.c_bot_bps
+    # the passed chain already held its certificate: adjusting only improves on it
+    assert plain.solver["certified_capacity_share"] >= 1 - ao.RefineOptions().quality_slack
 
 
 def test_the_geometric_order_puts_a_chain_inside_the_free_regions_first():

@@ -43,6 +43,7 @@ def test_the_default_start_is_the_learned_one_and_loads_without_warnings():
 def _registry(monkeypatch, *points: EntryPoint) -> None:
     """Make these the group's entry points, as ``_warmstart`` sees them."""
     monkeypatch.setattr(_warmstart, "entry_points", lambda group: list(points) if group == GROUP else [])
+    monkeypatch.setattr(_warmstart, "_registered", None)     # scanned again, from the points above
 
 
 @pytest.mark.parametrize("value,why", [
