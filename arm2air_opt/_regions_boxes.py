@@ -66,8 +66,8 @@ def _free_boxes(d_lo, d_hi, p_lo, p_hi, deadline: float | None = None) -> tuple[
             # occupied cells of the box's cross-section in the layers before each index:
             # non-decreasing, and flat exactly over the free layers next to the box
             slab = pk[:, hi[j], hi[m]] - pk[:, lo[j], hi[m]] - pk[:, hi[j], lo[m]] + pk[:, lo[j], lo[m]]
-            hi[k] = int(np.searchsorted(slab, slab[hi[k]], side="right")) - 1
-            lo[k] = int(np.searchsorted(slab, slab[lo[k]], side="left"))
+            hi[k] = int(slab.searchsorted(slab[hi[k]], side="right")) - 1
+            lo[k] = int(slab.searchsorted(slab[lo[k]], side="left"))
         return lo + hi
 
     covered = occ.copy()
