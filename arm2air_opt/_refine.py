@@ -200,6 +200,15 @@ class _Gate:
     def certified_m(self) -> float:
         return max(self.straight_line_m, self.detour_m or 0.0, self.relaxation_m or 0.0)
 
+    def certified_share(self, cand: Candidate | None) -> float:
+        """The bottleneck of ``cand`` over the capacity at the certified bound: at least its share
+        of the optimum's (0 for no feasible chain). At most 1 where ``cand`` is a chain the bound
+        holds for (any verified chain; a chain of the corridor model for the relaxation)."""
+        if cand is None or not cand.feasible:
+            return 0.0
+        capacity = self._channel.capacity_bps
+        return float(capacity(cand.metrics.d_max_m) / capacity(self.certified_m))
+
     def _within(self, d: float, bound_m: float, slack: float) -> bool:
         capacity = self._channel.capacity_bps
         return float(capacity(d)) >= (1 - slack) * float(capacity(bound_m))
@@ -257,9 +266,7 @@ class _Gate:
         solver["gap_to_straight_line_bound"] = d / self.straight_line_m - 1.0 if feasible else None
         solver["gap_to_certified_bound"] = d / self.certified_m - 1.0 if feasible else None
         # the bottleneck is at least this share of the optimum's (certified)
-        capacity = self._channel.capacity_bps
-        solver["certified_capacity_share"] = (float(capacity(d) / capacity(self.certified_m))
-                                              if feasible else None)
+        solver["certified_capacity_share"] = self.certified_share(best) if feasible else None
         solver["relaxation_checks"] = [{"threshold_m": c.threshold_m, "certified": c.certified, "reason": c.reason,
                                         "relaxed_m": c.relaxed_m} for c in self._relaxed.values()]
         solver["gate"] = {"passed_by": passed, "learned_estimate_m": self.estimate_m,
@@ -382,7 +389,7 @@ def arm2air(ctx: SolveContext) -> Result:
             best = better(best, found)
             if gate.passed_by(best) or not gained:
                 break           # good enough, or the neighbourhood holds nothing better
-    if ctx.solver["topology_search"] or opts.adjust_passed:
+    if ctx.solver["topology_search"] or gate.certified_share(best) < opts.adjust_below_share:
         best = _adjust(ctx, best, screen)
     if best is not None:
         ctx.solver["winner"] = best.label

@@ -149,25 +149,32 @@ def test_refine_options_check_the_slacks():
         ao.RefineOptions(learned_slack=2.0)
     with pytest.raises(ao.InputError, match="quality_slack"):
         ao.RefineOptions(quality_slack="3 %")
-    with pytest.raises(ao.InputError, match="adjust_passed"):
-        ao.RefineOptions(adjust_passed="yes")
+    for bad in ("yes", 1.5, True):
+        with pytest.raises(ao.InputError, match="adjust_below_share"):
+            ao.RefineOptions(adjust_below_share=bad)
 
 
-def test_a_chain_that_passed_the_gate_is_adjusted_only_when_asked():
-    """Validation map 7 passes the gate with a hypothesis; adjusting it would still gain a
-    little bottleneck, for one polish more."""
+def test_a_chain_that_passed_the_gate_is_adjusted_where_its_certificate_leaves_room():
+    """Validation map 7 passes the gate with a hypothesis, and adjusting it would still gain a
+    little bottleneck, for one polish more; by default it is adjusted only where the
+    certificate does not already hold it within 1 % (planning-test 30008: passed at 0.98)."""
     pytest.importorskip("arm2air_learn")
     scn = ao.split_scenarios("val")[7]
-    plain = ao.solve(scn, time_limit=60)
-    adjusted = ao.solve(scn, time_limit=60, options=ao.RefineOptions(adjust_passed=True))
-    for res in (plain, adjusted):
+    never = ao.solve(scn, time_limit=60, options=ao.RefineOptions(adjust_below_share=0.0))
+    always = ao.solve(scn, time_limit=60, options=ao.RefineOptions(adjust_below_share=1.0))
+    for res in (never, always):
         assert res.feasible and not res.solver["topology_search"], res.solver
-    assert "adjusted" not in plain.solver["winner"]
-    assert adjusted.solver["winner"].endswith("+ adjusted")
-    assert adjusted.solver["nlp_solves"] > plain.solver["nlp_solves"]
-    assert adjusted.metrics.c_bot_bps > plain.metrics.c_bot_bps
-    # the passed chain already held its certificate: adjusting only improves on it
-    assert plain.solver["certified_capacity_share"] >= 1 - ao.RefineOptions().quality_slack
+    assert "adjusted" not in never.solver["winner"]
+    assert always.solver["winner"].endswith("+ adjusted")
+    assert always.solver["nlp_solves"] > never.solver["nlp_solves"]
+    assert always.metrics.c_bot_bps > never.metrics.c_bot_bps
+
+    scn = ao.split_scenarios("planning-test")[8]
+    short = ao.solve(scn, time_limit=60, options=ao.RefineOptions(adjust_below_share=0.0))
+    default = ao.solve(scn, time_limit=60)
+    assert short.solver["certified_capacity_share"] < 0.99 and not short.solver["topology_search"]
+    assert default.solver["winner"].endswith("+ adjusted")
+    assert default.metrics.c_bot_bps > short.metrics.c_bot_bps
 
 
 def test_the_geometric_order_puts_a_chain_inside_the_free_regions_first():
