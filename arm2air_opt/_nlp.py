@@ -154,6 +154,10 @@ class RefinementNLP:
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8, "ipopt.acceptable_tol": 1e-6,
             "ipopt.mu_strategy": "adaptive", "ipopt.bound_relax_factor": 0.0,
+            # MUMPS's own scalings (MC64 and the like) cost a fifth of a polish on this small,
+            # well-scaled system and changed no iterate (112 recorded polishes: same iteration
+            # counts, objectives within 2e-16; 11-14 ms a polish instead of 15-18 ms)
+            "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
             # CasADi fixes options when the solver is built, so one wall-time cap per solve
             # guards the caller's budget; the pipeline skips the NLP when no time is left.
             "ipopt.max_wall_time": _MAX_WALL_S,
