@@ -94,7 +94,6 @@ def solve_relaxation(mip: ConicMIP) -> tuple[str, np.ndarray | None]:
     import clarabel
 
     n = mip.n_vars
-    eye = sp.identity(n, format="csr")
     eq = mip.row_lo == mip.row_hi
     up = ~eq & np.isfinite(mip.row_hi)
     down = ~eq & np.isfinite(mip.row_lo)
@@ -104,16 +103,29 @@ def solve_relaxation(mip: ConicMIP) -> tuple[str, np.ndarray | None]:
     if mip.lb_implied is not None:
         has_lb &= ~mip.lb_implied
     # Clarabel's form: A z + s = b, s in the cones; a row a.z <= u is s = u - a.z >= 0.
-    blocks = [mip.M[eq], mip.M[up], -mip.M[down], eye[has_ub], -eye[has_lb]]
-    rhs = [mip.row_hi[eq], mip.row_hi[up], -mip.row_lo[down], mip.ub[has_ub], -mip.lb[has_lb]]
-    n_nonneg = int(up.sum() + down.sum() + has_ub.sum() + has_lb.sum())
-    cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(n_nonneg)]
-    for G, h, t in mip.cones:                      # (z[t], G z + h) in the second-order cone
-        blocks.append(-sp.vstack([eye[[t]], G]))
-        rhs.append(np.concatenate([[0.0], h]))
-        cones.append(clarabel.SecondOrderConeT(1 + G.shape[0]))
-    A = sp.vstack(blocks, format="csc")
-    b = np.concatenate(rhs)
+    ub_cols, lb_cols = np.flatnonzero(has_ub), np.flatnonzero(has_lb)
+    bound_cols = np.concatenate([ub_cols, lb_cols])
+    bounds = sp.csr_matrix((np.concatenate([np.ones(len(ub_cols)), -np.ones(len(lb_cols))]),
+                            (np.arange(len(bound_cols)), bound_cols)), shape=(len(bound_cols), n))
+    # (z[t], G z + h) in the second-order cone: rows -z[t], then -G; built as one block, as
+    # scipy's per-block overhead would otherwise cost as much as Clarabel's setup
+    rows, cols, vals, cone_rhs, cones_t = [], [], [], [], []
+    offset = 0
+    for G, h, t in mip.cones:
+        g = G.tocoo()
+        rows += [[offset], g.row + offset + 1]
+        cols += [[t], g.col]
+        vals += [[-1.0], -g.data]
+        cone_rhs += [[0.0], h]
+        cones_t.append(clarabel.SecondOrderConeT(1 + G.shape[0]))
+        offset += 1 + G.shape[0]
+    cone_block = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(offset, n)) \
+        if offset else sp.csr_matrix((0, n))
+    A = sp.vstack([mip.M[eq], mip.M[up], -mip.M[down], bounds, cone_block], format="csc")
+    b = np.concatenate([mip.row_hi[eq], mip.row_hi[up], -mip.row_lo[down], mip.ub[ub_cols], -mip.lb[lb_cols],
+                        np.concatenate(cone_rhs) if cone_rhs else np.zeros(0)])
+    n_nonneg = int(up.sum() + down.sum() + len(bound_cols))
+    cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(n_nonneg)] + cones_t
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     try:
