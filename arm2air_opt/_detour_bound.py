@@ -85,12 +85,20 @@ def _walls(scenario: Scenario, reach: float) -> list[np.ndarray]:
     mid = 0.5 * (obs.aabb_min[candidates, :2] + obs.aabb_max[candidates, :2])
     size = np.linalg.norm(obs.aabb_max[candidates, :2] - obs.aabb_min[candidates, :2], axis=1) + 2 * grow
     level = np.linalg.norm(mid - g[:2], axis=1) + np.linalg.norm(mid - t[:2], axis=1) - size
+    # A part whose faces are all axis-aligned is its bounding box: its slab set is the grown
+    # footprint (tall enough, by the test above), without clipping face by face.
+    axis_aligned = np.all(np.count_nonzero(obs.a[candidates], axis=2) <= 1, axis=1)
     out = []
-    for k in candidates[np.argsort(level, kind="stable")]:
+    order = np.argsort(level, kind="stable")
+    for k, boxed in zip(candidates[order], axis_aligned[order]):
         if len(out) == _MAX_WALLS:
             break
-        a, b = obs.a[k], obs.b[k] + grow
-        poly = _slab_polygon(a, b, zlo, zhi, obs.aabb_min[k, :2] - grow - 1.0, obs.aabb_max[k, :2] + grow + 1.0)
+        if boxed:
+            lo, hi = obs.aabb_min[k, :2] - grow, obs.aabb_max[k, :2] + grow
+            poly = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+        else:
+            poly = _slab_polygon(obs.a[k], obs.b[k] + grow, zlo, zhi, obs.aabb_min[k, :2] - grow - 1.0,
+                                 obs.aabb_max[k, :2] + grow + 1.0)
         if poly is not None and _reaches_ellipse(poly, g[:2], t[:2], reach):
             out.append(poly)
     return out
