@@ -69,7 +69,7 @@ class RefineOptions:
     # Whether the gate may use the detour bound besides the straight-line bound (both are
     # certified; the detour bound costs a few ms, once, when a chain misses the other).
     detour_bound: bool = True
-    # And the corridor model's convex relaxation (``_relaxation_bound``, certified; 20-90 ms,
+    # And the corridor model's convex relaxation (``_relaxation_bound``, certified; 10-60 ms,
     # tried once every proposal is polished and after each topology step that gains, before the
     # learned estimate is trusted).
     relaxation_bound: bool = True

@@ -222,7 +222,7 @@ class _Gate:
     def passed_by(self, cand: Candidate | None, *, learned: bool = True, costly: bool = True) -> str | None:
         """Which bound lets ``cand`` skip the topology search (None: none). ``learned``:
         whether the estimate may decide yet; ``costly``: whether the relaxation may be solved
-        (20-90 ms) for a longest hop not yet checked. The last pass is remembered
+        (10-60 ms) for a longest hop not yet checked. The last pass is remembered
         (``decided``): the final endpoint adjustment may trade a hair of longest hop for a
         better objective, and the record then still says what stopped the search."""
         label = self._passing(cand, learned, costly)
@@ -337,7 +337,7 @@ def arm2air(ctx: SolveContext) -> Result:
         # (they come first) is polished or shown unable to beat the best: an estimate above the
         # optimum would pass the first fair one (val/000: a top-1 hypothesis 3 % short passed
         # while hypothesis 2 polished to the optimum). The relaxation is solved then too, and
-        # not for the later candidates: they seldom gain, and each relaxation costs 20-90 ms.
+        # not for the later candidates: they seldom gain, and each relaxation costs 10-60 ms.
         if gate.passed_by(best, learned=tried >= len(proposals.relays), costly=tried == len(proposals.relays)):
             break
     ctx.solver["candidates_polished"] = tried - screen.skipped

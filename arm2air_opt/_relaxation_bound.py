@@ -10,7 +10,7 @@ program. If it has no point with D <= T, if pruning leaves a hop no region, or i
 exceeds T, then the corridor model has no chain with a longest hop of at most T: its optimum
 is above T. The pipeline's quality gate asks for the T at which a verified chain would be
 good enough; on 22 of the 39 test maps this settled it for the pipeline's chain, in
-20-40 ms, where the mixed-integer search took 0.1-0.2 s to say as much of a neighbourhood.
+10-60 ms, where the mixed-integer search took 0.1-0.2 s to say as much of a neighbourhood.
 
 Rounding the relaxed solution to an assignment, on the maps it did not settle, seldom beat
 the pipeline's chain (each hop to its largest binary: 1 of 17 maps; 30 paths sampled from
