@@ -24,7 +24,8 @@ Methods (by name):
   longest hop at least ``_MIN_GAIN`` shorter than the best chain's (a cutoff: where there is
   none the backend proves it from its bound instead of finding the neighbourhood's best), then
   endpoint adjustment re-assigns each hop to the region that now holds it with the most
-  room and polishes again while that helps.
+  room and polishes again while that helps (a chain that passed before any search, only where
+  its certified share of the optimum is below ``adjust_below_share``).
 - ``micp``: the corridor model cold, with a named backend (default ``scip``, exact), then
   the same NLP polish on its assignment. Its solver statistics carry the certified optimum.
 - ``nlp``: IPOPT once from the given chain alone, each hop held in the region that best

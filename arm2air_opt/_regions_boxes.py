@@ -70,8 +70,8 @@ def _free_boxes(d_lo, d_hi, p_lo, p_hi, deadline: float | None = None) -> tuple[
             lo[k] = int(slab.searchsorted(slab[lo[k]], side="left"))
         return lo + hi
 
-    covered = occ.copy()
-    flat = covered.reshape(-1)        # a view: covering a box shows here
+    covered = occ.copy(order="C")
+    flat = covered.reshape(-1)        # a view (C order): covering a box shows here
     found = []
     cursor = 0                        # every cell before it is covered, and stays so
     while True:

@@ -124,8 +124,8 @@ def propose_all(warm_start, scenario: Scenario) -> Proposals:
 
 # A provider's first load in a process imports its libraries, which no deadline can interrupt
 # (the learned start, mostly torch's import: 1.6-2.1 s in three fresh processes on this
-# project's two-core machine); later calls take ms (the entry points' scan, the provider's
-# cache). The allowance leaves room above that for a slower machine.
+# project's two-core machine); later calls take microseconds (the scan below is kept, the
+# provider caches itself). The allowance leaves room above that for a slower machine.
 COLD_LOAD_ALLOWANCE_S = 3.0
 _loaded_once = False
 # The group's entry points, by name, scanned once per process: the scan reads every installed
