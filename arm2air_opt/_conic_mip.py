@@ -1,10 +1,11 @@
 """The corridor model (``_corridor_model``) written as one backend-neutral mixed-integer
 second-order-cone program, ``ConicMIP``, that every algebraic backend translates.
 
-The rows are written a block at a time with numpy (one block per hop or per relay end), not
-one row at a time: on a full comm-holdout map (348 assignments, 3,283 big-M rows) that took
-the writer from 60 ms to 7 ms (the hull form: 91 ms to 13 ms), and the topology search
-writes a model on every call.
+The rows are written a block at a time with numpy (one block per hop, and one for every relay
+end at once), not one row at a time: on a full comm-holdout map (348 assignments, 3,283 big-M
+rows) the writer took 60 ms row by row, 3.4 ms with a block per relay end and 2.8 ms now (the
+hull form: 91, 6.0 and 3.3 ms). The topology search writes a model on every call, and the
+relaxation bound on every check.
 """
 
 from __future__ import annotations
@@ -120,6 +121,48 @@ def _overlap_rows(rows: _Rows, y_from: np.ndarray, y_to: np.ndarray, allowed_fro
              np.concatenate([np.ones(len(regions)), -np.ones(len(k))]), np.full(len(regions), -np.inf), 0.0)
 
 
+def _hull_rows(rows: _Rows, problem: CorridorProblem, first_copy: int, x_index: np.ndarray, ends: np.ndarray,
+               pair_end: np.ndarray, pair_region: np.ndarray, pair_y: np.ndarray, p: np.ndarray,
+               f: np.ndarray) -> None:
+    """The convex hull's rows for every relay end at once: x_i = sum_r z_{h,r,i}, A_r z <= b_r y,
+    lo y <= z <= hi y. Pair k's copy z is variables ``first_copy + 3 k + (0, 1, 2)``. Rows as the
+    ends come: per pair its faces' rows, then its six bound rows; then the end's three sum rows."""
+    n_pairs = len(pair_end)
+    copies = first_copy + 3 * np.arange(n_pairs)[:, None] + np.arange(3)           # (P, 3)
+    faces = np.bincount(p, minlength=n_pairs)                                      # face rows per pair
+    size = faces + 6
+    # each pair's first row: the rows of the pairs before it, and three sum rows per earlier end
+    first = np.cumsum(size) - size + 3 * pair_end
+    face_row = first[p] + np.arange(len(p)) - (np.cumsum(faces) - faces)[p]
+    r = pair_region[p]
+    row_of = [np.repeat(face_row, 4)]
+    col_of = [np.column_stack([copies[p], pair_y[p]]).ravel()]
+    val_of = [np.column_stack([problem.A[r, f], -problem.b[r, f]]).ravel()]
+    # z[d] - hi[d] y <= 0 and z[d] - lo[d] y >= 0, rows first + faces + 2d (+1)
+    bound_row = (first + faces)[:, None] + np.arange(6)[None, :]                   # (P, 6)
+    dim = np.tile(np.repeat(np.arange(3), 2), (n_pairs, 1))
+    upper = np.tile([True, False], (n_pairs, 3))
+    coef = np.where(upper, -problem.hi[dim], -problem.lo[dim])
+    row_of.append(np.repeat(bound_row.ravel(), 2))
+    col_of.append(np.column_stack([np.take_along_axis(copies, dim, axis=1).ravel(), np.repeat(pair_y, 6)]).ravel())
+    val_of.append(np.column_stack([np.ones(coef.size), coef.ravel()]).ravel())
+    # the end's sum rows come after its last pair's rows
+    n_ends = len(ends)
+    end_rows = np.bincount(pair_end, weights=size, minlength=n_ends).astype(np.int64)
+    sum_first = np.cumsum(end_rows) + 3 * np.arange(n_ends)                        # (E,)
+    sum_row = sum_first[:, None] + np.arange(3)                                    # (E, 3)
+    row_of += [sum_row.ravel(), (sum_first[pair_end][:, None] + np.arange(3)).ravel()]
+    col_of += [x_index[ends[:, 1] - 1].ravel(), copies.ravel()]
+    val_of += [np.ones(3 * n_ends), -np.ones(3 * n_pairs)]
+    total = int(size.sum()) + 3 * n_ends
+    lo = np.full(total, -np.inf)
+    hi = np.zeros(total)
+    lo[bound_row[~upper]] = 0.0
+    hi[bound_row[~upper]] = np.inf
+    lo[sum_row.ravel()] = 0.0
+    rows.add(np.concatenate(row_of), np.concatenate(col_of), np.concatenate(val_of), lo, hi)
+
+
 def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
     """Write the corridor model as a ``ConicMIP`` in big-M or convex-hull form."""
     if form not in FORMS:
@@ -145,53 +188,29 @@ def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
         _overlap_rows(rows, y_of[h], y_of[h + 1], allowed[h], allowed[h + 1], problem.adjacent)
         _overlap_rows(rows, y_of[h + 1], y_of[h], allowed[h + 1], allowed[h], problem.adjacent)
 
-    # Each relay i is the end of hop i-1 and the start of hop i.
-    ends = [(h, i) for h in range(H) for i in (h, h + 1) if 1 <= i <= n]
+    # Each relay i is the end of hop i-1 and the start of hop i: one (end, region) pair per
+    # region its hop may use, ends in order, regions in order within an end.
+    ends = np.array([(h, i) for h in range(H) for i in (h, h + 1) if 1 <= i <= n], dtype=np.int64).reshape(-1, 2)
     big_m = _big_m(problem)                                   # (R, F)
     # A face that the relay bounds already keep (big-M 0: a.x <= b on the whole box) needs
     # no row; on box maps that is every region face on the altitude limits (364 of 912 faces
     # on planning-test 30006).
     binding = np.any(problem.A != 0, axis=2) & (big_m > 0)
-    extra_lb, extra_ub = [], []
-    for h, i in ends:
-        regions = np.flatnonzero(allowed[h])
-        j, f = np.nonzero(binding[regions])                   # the faces of each region, in order
-        r = regions[j]
-        if form == "bigm":                                    # A_r x <= b_r + m (1 - y)
-            m = big_m[r, f]
-            cols = np.column_stack([np.broadcast_to(x_index[i - 1], (len(r), 3)), y_of[h, r]])
-            rows.add_dense(cols, np.column_stack([problem.A[r, f], m]), -np.inf, problem.b[r, f] + m)
-            continue
-        # Convex hull: x_i = sum_r z_{h,r,i}, A_r z <= b_r y, lo y <= z <= hi y. Per region: its
-        # faces' rows, then the six bound rows; then the three rows of the sum.
-        copies = n_vars + 3 * np.arange(len(regions))[:, None] + np.arange(3)      # (J, 3)
-        n_vars += copies.size
-        extra_lb.append(np.tile(np.minimum(problem.lo, 0.0), len(regions)))
-        extra_ub.append(np.tile(np.maximum(problem.hi, 0.0), len(regions)))
-        faces = binding[regions].sum(axis=1)
-        first = np.cumsum(faces + 6) - (faces + 6)                                   # each region's first row
-        face_row = first[j] + np.arange(len(j)) - (np.cumsum(faces) - faces)[j]
-        y = y_of[h, regions]
-        rows_in = np.repeat(face_row, 4)
-        cols = np.column_stack([copies[j], y[j]]).ravel()
-        vals = np.column_stack([problem.A[r, f], -problem.b[r, f]]).ravel()
-        lo = np.full(int(faces.sum() + 6 * len(regions)), -np.inf)
-        hi = np.zeros_like(lo)
-        # z[d] - hi[d] y <= 0 and z[d] - lo[d] y >= 0, rows first + faces + 2d (+1)
-        bound_row = (first + faces)[:, None] + np.arange(6)[None, :]                  # (J, 6)
-        dim = np.tile(np.repeat(np.arange(3), 2), (len(regions), 1))
-        upper = np.tile([True, False], (len(regions), 3))
-        coef = np.where(upper, -problem.hi[dim], -problem.lo[dim])
-        rows_in = np.concatenate([rows_in, np.repeat(bound_row.ravel(), 2)])
-        cols = np.concatenate([cols, np.column_stack([np.take_along_axis(copies, dim, axis=1).ravel(),
-                                                      np.repeat(y, 6)]).ravel()])
-        vals = np.concatenate([vals, np.column_stack([np.ones(coef.size), coef.ravel()]).ravel()])
-        lo[bound_row[~upper]] = 0.0
-        hi[bound_row[~upper]] = np.inf
-        rows.add(rows_in, cols, vals, lo, hi)
-        sum_cols = np.column_stack([x_index[i - 1][:, None], copies.T])                # (3, 1 + J)
-        sum_vals = np.column_stack([np.ones(3), -np.ones((3, len(regions)))])
-        rows.add_dense(sum_cols, sum_vals, 0.0, 0.0)
+    pair_end, pair_region = np.nonzero(allowed[ends[:, 0]])  # (P,) each, by end then region
+    pair_hop, pair_relay = ends[pair_end, 0], ends[pair_end, 1] - 1
+    pair_y = y_of[pair_hop, pair_region]
+    p, f = np.nonzero(binding[pair_region])                   # the faces of each pair, in order
+    r = pair_region[p]
+    if form == "bigm":                                        # A_r x <= b_r + m (1 - y)
+        m = big_m[r, f]
+        cols = np.column_stack([x_index[pair_relay[p]], pair_y[p]])
+        rows.add_dense(cols, np.column_stack([problem.A[r, f], m]), -np.inf, problem.b[r, f] + m)
+        extra_lb, extra_ub = [], []
+    else:
+        _hull_rows(rows, problem, n_vars, x_index, ends, pair_end, pair_region, pair_y, p, f)
+        extra_lb = [np.tile(np.minimum(problem.lo, 0.0), len(pair_end))]
+        extra_ub = [np.tile(np.maximum(problem.hi, 0.0), len(pair_end))]
+        n_vars += 3 * len(pair_end)
     lb = np.concatenate([lb, *extra_lb])
     ub = np.concatenate([ub, *extra_ub])
     # y <= 1 follows from one region per hop and y >= 0; a hull copy's bounds from
