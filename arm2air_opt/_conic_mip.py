@@ -2,10 +2,10 @@
 second-order-cone program, ``ConicMIP``, that every algebraic backend translates.
 
 The rows are written a block at a time with numpy (one block per hop, and one for every relay
-end at once), not one row at a time: on a full comm-holdout map (348 assignments, 3,283 big-M
-rows) the writer took 60 ms row by row, 3.4 ms with a block per relay end and 2.8 ms now (the
-hull form: 91, 6.0 and 3.3 ms). The topology search writes a model on every call, and the
-relaxation bound on every check.
+end at once), not one row at a time: on the full comm-holdout maps (348 assignments and 3,283
+big-M rows on the first) the writer takes 2.8 ms in big-M form and 3.3 ms in hull form, where
+writing row by row took 60 ms and 91 ms. The topology search writes a model on every call,
+and the relaxation bound on every check.
 """
 
 from __future__ import annotations
@@ -200,8 +200,8 @@ def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
     pair_hop, pair_relay = ends[pair_end, 0], ends[pair_end, 1] - 1
     pair_y = y_of[pair_hop, pair_region]
     p, f = np.nonzero(binding[pair_region])                   # the faces of each pair, in order
-    r = pair_region[p]
     if form == "bigm":                                        # A_r x <= b_r + m (1 - y)
+        r = pair_region[p]
         m = big_m[r, f]
         cols = np.column_stack([x_index[pair_relay[p]], pair_y[p]])
         rows.add_dense(cols, np.column_stack([problem.A[r, f], m]), -np.inf, problem.b[r, f] + m)

@@ -94,8 +94,7 @@ def _walls(scenario: Scenario, reach: float) -> list[np.ndarray]:
         if len(out) == _MAX_WALLS:
             break
         if boxed:
-            lo, hi = obs.aabb_min[k, :2] - grow, obs.aabb_max[k, :2] + grow
-            poly = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+            poly = _rectangle(obs.aabb_min[k, :2] - grow, obs.aabb_max[k, :2] + grow)
         else:
             poly = _slab_polygon(obs.a[k], obs.b[k] + grow, zlo, zhi, obs.aabb_min[k, :2] - grow - 1.0,
                                  obs.aabb_max[k, :2] + grow + 1.0)
@@ -107,7 +106,7 @@ def _walls(scenario: Scenario, reach: float) -> list[np.ndarray]:
 def _slab_polygon(a: np.ndarray, b: np.ndarray, zlo: float, zhi: float, lo: np.ndarray,
                   hi: np.ndarray) -> np.ndarray | None:
     """{p : a (p, z) < b at z = zlo and z = zhi} as a convex polygon, or None if empty."""
-    poly = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    poly = _rectangle(lo, hi)
     normal = a[:, :2]
     for z in (zlo, zhi):
         rhs = b - a[:, 2] * z
@@ -120,6 +119,11 @@ def _slab_polygon(a: np.ndarray, b: np.ndarray, zlo: float, zhi: float, lo: np.n
             if poly is None:
                 return None
     return poly
+
+
+def _rectangle(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The axis-aligned rectangle [lo, hi] as a counter-clockwise vertex array."""
+    return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
 
 
 def _clip(poly: np.ndarray, n: np.ndarray, d: float) -> np.ndarray | None:

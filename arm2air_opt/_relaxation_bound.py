@@ -26,7 +26,7 @@ from numbers import Real
 import numpy as np
 import scipy.sparse as sp
 
-from ._conic_mip import ConicMIP, to_conic_mip
+from ._conic_mip import ConicMIP, _cat, to_conic_mip
 from ._corridor_model import CorridorProblem, _box_distance
 from ._errors import InputError
 
@@ -119,11 +119,11 @@ def solve_relaxation(mip: ConicMIP) -> tuple[str, np.ndarray | None]:
         cone_rhs += [[0.0], h]
         cones_t.append(clarabel.SecondOrderConeT(1 + G.shape[0]))
         offset += 1 + G.shape[0]
-    cone_block = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(offset, n)) \
-        if offset else sp.csr_matrix((0, n))
+    cone_block = sp.csr_matrix((_cat(vals), (_cat(rows).astype(np.int64), _cat(cols).astype(np.int64))),
+                               shape=(offset, n))
     A = sp.vstack([mip.M[eq], mip.M[up], -mip.M[down], bounds, cone_block], format="csc")
     b = np.concatenate([mip.row_hi[eq], mip.row_hi[up], -mip.row_lo[down], mip.ub[ub_cols], -mip.lb[lb_cols],
-                        np.concatenate(cone_rhs) if cone_rhs else np.zeros(0)])
+                        _cat(cone_rhs)])
     n_nonneg = int(up.sum() + down.sum() + len(bound_cols))
     cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(n_nonneg)] + cones_t
     settings = clarabel.DefaultSettings()
