@@ -1,11 +1,19 @@
 """The corridor model (``_corridor_model``) written as one backend-neutral mixed-integer
 second-order-cone program, ``ConicMIP``, that every algebraic backend translates.
 
+Each relay end lies in the bounding box of its hop's region by six rows over the binaries
+(``_box_rows``): for a union of boxes that is the projection of the convex hull, so on box maps
+(every generated map) no region needs a face row or a copy, and the big-M and hull forms are
+one model. On the first full comm-holdout map (348 assignments) that is 782 rows where per-face
+big-M rows made 3,283, and 370 variables where the hull's copies made 2,440. The 13 topology
+MILPs of the test maps' searches took 1.34 s where they took 1.44 s (HiGHS; one of them
+slower), and Clarabel's relaxations half the time. A face that a region's box does not imply
+(a polytope region) keeps a big-M row, or in hull form a copy of the pair.
+
 The rows are written a block at a time with numpy (one block per hop, and one for every relay
-end at once), not one row at a time: on the full comm-holdout maps (348 assignments and 3,283
-big-M rows on the first) the writer takes 2.8 ms in big-M form and 3.3 ms in hull form, where
-writing row by row took 60 ms and 91 ms. The topology search writes a model on every call,
-and the relaxation bound on every check.
+end at once), not one row at a time: on the full comm-holdout maps the writer takes about 3 ms
+in either form, where writing row by row took 60-90 ms. The topology search writes a model on
+every call, and the relaxation bound on every check.
 """
 
 from __future__ import annotations
@@ -33,6 +41,8 @@ class ConicMIP:
     ``lb_implied`` / ``ub_implied`` (bool per variable, or None): the bounds that the rows and
     the other bounds already imply, which a continuous relaxation may leave out (its solver
     then has fewer rows: 22 ms a solve instead of 30-41 ms on the pipeline's relaxations).
+    ``copy_index`` (C, 3) and ``copy_of`` (C, 3): the hull form's copies of relay ends, each
+    the (hop, relay, region) it copies; region -1 stands for all the end's box regions at once.
     """
 
     c: np.ndarray
@@ -51,6 +61,8 @@ class ConicMIP:
     info: dict = field(default_factory=dict)
     lb_implied: np.ndarray | None = None
     ub_implied: np.ndarray | None = None
+    copy_index: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+    copy_of: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
 
     @property
     def n_vars(self) -> int:
@@ -71,6 +83,22 @@ class ConicMIP:
             mine = self.y_pairs[:, 0] == h
             assignment[h] = self.y_pairs[mine, 1][np.argmax(values[mine])]
         return relays, assignment
+
+    def point(self, chain: np.ndarray, assignment: np.ndarray) -> np.ndarray:
+        """z of a chain ((N+2, 3), gateway to target) with its assignment (region per hop): a
+        point of the model where the chain is one of the corridor model's (a warm start)."""
+        chain = np.asarray(chain, dtype=float)
+        assignment = np.asarray(assignment, dtype=np.int64)
+        z = np.zeros(self.n_vars)
+        z[self.x_index] = chain[1:-1]
+        z[self.d_index] = np.linalg.norm(np.diff(chain, axis=0), axis=1).max()
+        z[self.y_index] = assignment[self.y_pairs[:, 0]] == self.y_pairs[:, 1]
+        hop, relay, region = self.copy_of.T
+        own = (region >= 0) & (region == assignment[hop])           # a polytope copy that holds its relay
+        for k in np.flatnonzero(region < 0):                        # else the end's box copy holds it
+            own[k] = not np.any(own & (hop == hop[k]) & (relay == relay[k]))
+        z[self.copy_index[own]] = chain[1:-1][relay[own]]
+        return z
 
 
 def _cat(parts: list[np.ndarray]) -> np.ndarray:
@@ -121,50 +149,57 @@ def _overlap_rows(rows: _Rows, y_from: np.ndarray, y_to: np.ndarray, allowed_fro
              np.concatenate([np.ones(len(regions)), -np.ones(len(k))]), np.full(len(regions), -np.inf), 0.0)
 
 
-def _hull_rows(rows: _Rows, problem: CorridorProblem, first_copy: int, x_index: np.ndarray, ends: np.ndarray,
-               pair_end: np.ndarray, pair_region: np.ndarray, pair_y: np.ndarray, p: np.ndarray,
-               f: np.ndarray) -> None:
-    """The convex hull's rows for every relay end at once: x_i = sum_r z_{h,r,i}, A_r z <= b_r y,
-    lo y <= z <= hi y. Pair k's copy z is variables ``first_copy + 3 k + (0, 1, 2)``. Rows as the
-    ends come: per pair its faces' rows, then its six bound rows; then the end's three sum rows."""
+def _box_rows(rows: _Rows, target: np.ndarray, pair_end: np.ndarray, pair_y: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> None:
+    """sum_p lo_p y_p <= v_e <= sum_p hi_p y_p for every end e, over its pairs p: ``target`` (E, 3)
+    holds the columns of v_e (a relay, or a copy), ``lo``/``hi`` (P, 3) each pair's box (pair p of
+    end ``pair_end[p]``, binary ``pair_y[p]``). With one region per hop this puts v_e in the box of
+    its region; and since a sum of boxes scaled by y is a box, these rows are the projection of
+    the convex hull's copies: exact, and as tight as the hull without its copies. Rows by end,
+    then axis, upper row before lower."""
+    n_ends = len(target)
+    upper = 2 * (3 * np.arange(n_ends)[:, None] + np.arange(3))                     # (E, 3); lower: +1
+    ones = np.ones(3 * n_ends)
+    rows.add(np.concatenate([upper.ravel(), upper.ravel() + 1, upper[pair_end].ravel(), upper[pair_end].ravel() + 1]),
+             np.concatenate([target.ravel(), target.ravel(), np.repeat(pair_y, 3), np.repeat(pair_y, 3)]),
+             np.concatenate([ones, ones, -hi.ravel(), -lo.ravel()]),
+             np.tile([-np.inf, 0.0], 3 * n_ends), np.tile([0.0, np.inf], 3 * n_ends))
+
+
+def _hull_rows(rows: _Rows, problem: CorridorProblem, first_copy: int, x_cols: np.ndarray,
+               w_cols: np.ndarray | None, pair_end: np.ndarray, pair_region: np.ndarray, pair_y: np.ndarray,
+               lo: np.ndarray, hi: np.ndarray, p: np.ndarray, f: np.ndarray) -> None:
+    """The convex hull's copies of the pairs given: x_e = w_e + sum_p z_p over end e's pairs p,
+    A_r z_p <= b_r y_p for the faces ``p``, ``f``, lo_p y_p <= z_p <= hi_p y_p (``lo``/``hi``
+    (P, 3)). Pair p's copy is variables ``first_copy + 3 p + (0, 1, 2)``; ``x_cols`` (E, 3) the
+    ends' relays, ``w_cols`` (E, 3) the copies of their box regions (None: no such copy)."""
     n_pairs = len(pair_end)
     copies = first_copy + 3 * np.arange(n_pairs)[:, None] + np.arange(3)           # (P, 3)
-    faces = np.bincount(p, minlength=n_pairs)                                      # face rows per pair
-    size = faces + 6
-    # each pair's first row: the rows of the pairs before it, and three sum rows per earlier end
-    first = np.cumsum(size) - size + 3 * pair_end
-    face_row = first[p] + np.arange(len(p)) - (np.cumsum(faces) - faces)[p]
     r = pair_region[p]
-    row_of = [np.repeat(face_row, 4)]
-    col_of = [np.column_stack([copies[p], pair_y[p]]).ravel()]
-    val_of = [np.column_stack([problem.A[r, f], -problem.b[r, f]]).ravel()]
-    # z[d] - hi[d] y <= 0 and z[d] - lo[d] y >= 0, rows first + faces + 2d (+1)
-    bound_row = (first + faces)[:, None] + np.arange(6)[None, :]                   # (P, 6)
-    dim = np.tile(np.repeat(np.arange(3), 2), (n_pairs, 1))
-    upper = np.tile([True, False], (n_pairs, 3))
-    coef = np.where(upper, -problem.hi[dim], -problem.lo[dim])
-    row_of.append(np.repeat(bound_row.ravel(), 2))
-    col_of.append(np.column_stack([np.take_along_axis(copies, dim, axis=1).ravel(), np.repeat(pair_y, 6)]).ravel())
-    val_of.append(np.column_stack([np.ones(coef.size), coef.ravel()]).ravel())
-    # the end's sum rows come after its last pair's rows
-    n_ends = len(ends)
-    end_rows = np.bincount(pair_end, weights=size, minlength=n_ends).astype(np.int64)
-    sum_first = np.cumsum(end_rows) + 3 * np.arange(n_ends)                        # (E,)
-    sum_row = sum_first[:, None] + np.arange(3)                                    # (E, 3)
-    row_of += [sum_row.ravel(), (sum_first[pair_end][:, None] + np.arange(3)).ravel()]
-    col_of += [x_index[ends[:, 1] - 1].ravel(), copies.ravel()]
-    val_of += [np.ones(3 * n_ends), -np.ones(3 * n_pairs)]
-    total = int(size.sum()) + 3 * n_ends
-    lo = np.full(total, -np.inf)
-    hi = np.zeros(total)
-    lo[bound_row[~upper]] = 0.0
-    hi[bound_row[~upper]] = np.inf
-    lo[sum_row.ravel()] = 0.0
-    rows.add(np.concatenate(row_of), np.concatenate(col_of), np.concatenate(val_of), lo, hi)
+    rows.add(np.repeat(np.arange(len(p)), 4), np.column_stack([copies[p], pair_y[p]]).ravel(),
+             np.column_stack([problem.A[r, f], -problem.b[r, f]]).ravel(), np.full(len(p), -np.inf), 0.0)
+    # the copies' boxes are _box_rows with one pair per "end"
+    _box_rows(rows, copies, np.arange(n_pairs), pair_y, lo, hi)
+    n_ends = len(x_cols)
+    sums = np.arange(3 * n_ends).reshape(n_ends, 3)
+    w_rows, w_cols = (sums[:0], sums[:0]) if w_cols is None else (sums, w_cols)
+    rows.add(np.concatenate([sums.ravel(), w_rows.ravel(), sums[pair_end].ravel()]),
+             np.concatenate([x_cols.ravel(), w_cols.ravel(), copies.ravel()]),
+             np.concatenate([np.ones(3 * n_ends), -np.ones(w_rows.size), -np.ones(3 * n_pairs)]),
+             np.zeros(3 * n_ends), 0.0)
 
 
-def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
-    """Write the corridor model as a ``ConicMIP`` in big-M or convex-hull form."""
+def to_conic_mip(problem: CorridorProblem, form: str = "bigm", *, compact: bool = False) -> ConicMIP:
+    """Write the corridor model as a ``ConicMIP`` in big-M or convex-hull form.
+
+    ``compact``: each relay end in the bounding box of its hop's region by ``_box_rows``, and a
+    face of its own only where that box does not imply it (a polytope region: a big-M row, or
+    in hull form a copy of the pair). On box maps the two forms are then one model, with no
+    face row and no copy. Otherwise (the default) every face is a big-M row, or every pair a
+    copy in hull form. The relaxation bound takes the compact form (Clarabel in half the time,
+    the same bound); SCIP solved the full model faster (on 3 of 4 test maps: 9 to 21 s against
+    9.5 to 27 s), so the mixed-integer backends keep it unless asked.
+    """
     if form not in FORMS:
         raise InputError("form", form, f"must be one of {list(FORMS)}")
     n, H = problem.n_relays, problem.n_hops
@@ -191,30 +226,58 @@ def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
     # Each relay i is the end of hop i-1 and the start of hop i: one (end, region) pair per
     # region its hop may use, ends in order, regions in order within an end.
     ends = np.array([(h, i) for h in range(H) for i in (h, h + 1) if 1 <= i <= n], dtype=np.int64).reshape(-1, 2)
+    box_lo = np.clip(problem.region_lo, problem.lo, problem.hi)
+    box_hi = np.clip(problem.region_hi, problem.lo, problem.hi)
     big_m = _big_m(problem)                                   # (R, F)
-    # A face that the relay bounds already keep (big-M 0: a.x <= b on the whole box) needs
-    # no row; on box maps that is every region face on the altitude limits (364 of 912 faces
-    # on planning-test 30006).
+    # The faces a row must carry: not the padding, nor those the relay bounds keep (big-M 0:
+    # a.x <= b on the whole relay box) and, compact, nor those the region's box keeps.
     binding = np.any(problem.A != 0, axis=2) & (big_m > 0)
+    if compact:
+        on_box = np.sum(np.maximum(problem.A * box_hi[:, None], problem.A * box_lo[:, None]), axis=2)
+        binding &= on_box > problem.b + 1e-9 * (1.0 + np.abs(problem.b))
+    copied = binding.any(axis=1) if compact else np.ones(problem.n_regions, dtype=bool)  # (R,): a hull copy
     pair_end, pair_region = np.nonzero(allowed[ends[:, 0]])  # (P,) each, by end then region
     pair_hop, pair_relay = ends[pair_end, 0], ends[pair_end, 1] - 1
     pair_y = y_of[pair_hop, pair_region]
-    p, f = np.nonzero(binding[pair_region])                   # the faces of each pair, in order
-    if form == "bigm":                                        # A_r x <= b_r + m (1 - y)
-        r = pair_region[p]
-        m = big_m[r, f]
-        cols = np.column_stack([x_index[pair_relay[p]], pair_y[p]])
-        rows.add_dense(cols, np.column_stack([problem.A[r, f], m]), -np.inf, problem.b[r, f] + m)
-        extra_lb, extra_ub = [], []
+    x_of_end = x_index[ends[:, 1] - 1]                        # (E, 3)
+    extra_lb, extra_ub = [], []
+    copy_index = copy_of = np.zeros((0, 3), dtype=np.int64)
+    if form == "bigm" or not copied[pair_region].any():
+        if compact:
+            _box_rows(rows, x_of_end, pair_end, pair_y, box_lo[pair_region], box_hi[pair_region])
+        p, f = np.nonzero(binding[pair_region])               # A_r x <= b_r + m (1 - y)
+        if len(p):
+            r = pair_region[p]
+            m = big_m[r, f]
+            cols = np.column_stack([x_index[pair_relay[p]], pair_y[p]])
+            rows.add_dense(cols, np.column_stack([problem.A[r, f], m]), -np.inf, problem.b[r, f] + m)
     else:
-        _hull_rows(rows, problem, n_vars, x_index, ends, pair_end, pair_region, pair_y, p, f)
-        extra_lb = [np.tile(np.minimum(problem.lo, 0.0), len(pair_end))]
-        extra_ub = [np.tile(np.maximum(problem.hi, 0.0), len(pair_end))]
-        n_vars += 3 * len(pair_end)
+        n_ends, first_copy = len(ends), n_vars
+        w_cols = copy_of_w = None
+        if compact:                         # each end's box regions share one copy w_e
+            w_cols = first_copy + np.arange(3 * n_ends).reshape(n_ends, 3)
+            copy_of_w = np.column_stack([ends[:, 0], ends[:, 1] - 1, np.full(n_ends, -1)])
+            boxed = ~copied[pair_region]
+            _box_rows(rows, w_cols, pair_end[boxed], pair_y[boxed], box_lo[pair_region[boxed]],
+                      box_hi[pair_region[boxed]])
+            first_copy += 3 * n_ends
+        mine = np.flatnonzero(copied[pair_region])            # the pairs with a copy of their own
+        p, f = np.nonzero(binding[pair_region[mine]])
+        lo, hi = ((box_lo[pair_region[mine]], box_hi[pair_region[mine]]) if compact else
+                  (np.tile(problem.lo, (len(mine), 1)), np.tile(problem.hi, (len(mine), 1))))
+        _hull_rows(rows, problem, first_copy, x_of_end, w_cols, pair_end[mine], pair_region[mine], pair_y[mine],
+                   lo, hi, p, f)
+        copy_of = np.column_stack([pair_hop[mine], pair_relay[mine], pair_region[mine]])
+        if copy_of_w is not None:
+            copy_of = np.vstack([copy_of_w, copy_of])
+        copy_index = n_vars + np.arange(3 * len(copy_of)).reshape(-1, 3)
+        extra_lb = [np.tile(np.minimum(problem.lo, 0.0), len(copy_of))]
+        extra_ub = [np.tile(np.maximum(problem.hi, 0.0), len(copy_of))]
+        n_vars += 3 * len(copy_of)
     lb = np.concatenate([lb, *extra_lb])
     ub = np.concatenate([ub, *extra_ub])
-    # y <= 1 follows from one region per hop and y >= 0; a hull copy's bounds from
-    # lo y <= z <= hi y with y in [0, 1].
+    # y <= 1 follows from one region per hop and y >= 0; a copy's bounds from its box rows
+    # with y in [0, 1] (and one region per hop).
     ub_implied = np.zeros(n_vars, dtype=bool)
     ub_implied[y_index] = True
     lb_implied = np.zeros(n_vars, dtype=bool)
@@ -248,7 +311,7 @@ def to_conic_mip(problem: CorridorProblem, form: str = "bigm") -> ConicMIP:
         integer=integer, cones=tuple(cones), x_index=x_index, d_index=d_index, y_pairs=pairs,
         y_index=y_index, form=form,
         info={"binaries": len(pairs), "variables": n_vars, "rows": rows.count, "cones": H},
-        lb_implied=lb_implied, ub_implied=ub_implied,
+        lb_implied=lb_implied, ub_implied=ub_implied, copy_index=copy_index, copy_of=copy_of,
     )
 
 

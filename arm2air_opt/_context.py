@@ -69,7 +69,7 @@ class RefineOptions:
     # Whether the gate may use the detour bound besides the straight-line bound (both are
     # certified; the detour bound costs a few ms, once, when a chain misses the other).
     detour_bound: bool = True
-    # And the corridor model's convex relaxation (``_relaxation_bound``, certified; 10-60 ms,
+    # And the corridor model's convex relaxation (``_relaxation_bound``, certified; 5-20 ms,
     # tried once every proposal is polished and after each topology step that gains, before the
     # learned estimate is trusted).
     relaxation_bound: bool = True
@@ -83,6 +83,11 @@ class RefineOptions:
     # NLP polish then meets the exact geometry; more rounds cost 3-4x the time and changed the
     # polished bottleneck on none of eight comm-holdout and planning-test maps tried.
     topology_backend_options: dict = field(default_factory=lambda: {"oa_rounds": 1})
+    # The topology search's model in compact form (``to_conic_mip``): on the 13 test maps that
+    # search, the solve's per-map best of two interleaved passes fell from 0.36 to 0.27 s on
+    # comm-holdout 40025 and from 0.48 to 0.43 s on 40005 (HiGHS), one map rose (40011: 0.64 to
+    # 0.70 s), and every chain's bottleneck stayed within 2e-6 of its own. ``micp`` keeps the full form, which SCIP solves faster.
+    topology_compact: bool = True
     mi_form: str = "bigm"
     adjust_rounds: int = 3
     # A chain that passed the gate before any topology search is still adjusted (one polish
@@ -97,7 +102,7 @@ class RefineOptions:
     def __post_init__(self) -> None:
         if self.topology_backend not in BACKENDS:
             raise InputError("topology_backend", self.topology_backend, f"must be one of {list(BACKENDS)}")
-        for name in ("detour_bound", "relaxation_bound"):
+        for name in ("detour_bound", "relaxation_bound", "topology_compact"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(name, getattr(self, name), "must be True or False")
         if not isinstance(self.weights, NLPWeights):
@@ -327,12 +332,12 @@ class SolveContext:
         return float(min(self.scenario.r_max, rate))
 
     def mi(self, problem: CorridorProblem, backend: str, time_limit: float | None = None,
-           options: dict | None = None) -> CorridorSolution:
+           options: dict | None = None, compact: bool = False) -> CorridorSolution:
         """The corridor model ``problem`` with a mixed-integer backend, within the deadline."""
         limit = self.left() if time_limit is None else min(time_limit, self.left())
         with self.timed("mi"):
             sol = solve_corridor_problem(problem, backend, form=self.options.mi_form,
-                                         time_limit=max(limit, 0.05), options=options)
+                                         time_limit=max(limit, 0.05), options=options, compact=compact)
         self.solver.setdefault("mi", []).append(sol.to_dict())
         return sol
 

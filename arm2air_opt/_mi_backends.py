@@ -112,19 +112,22 @@ class CorridorSolution:
 
 def solve_corridor_problem(
     problem: CorridorProblem, backend: str = "scip", *, form: str = "bigm", time_limit: float = 60.0,
-    options: dict | None = None,
+    options: dict | None = None, compact: bool = False,
 ) -> CorridorSolution:
-    """Solve the corridor model with the named backend (see the module docstring)."""
+    """Solve the corridor model with the named backend (see the module docstring); ``form`` and
+    ``compact``: how the algebraic backends get it written (``to_conic_mip``)."""
     if backend not in BACKENDS:
         raise InputError("backend", backend, f"must be one of {list(BACKENDS)}")
     if not time_limit > 0:
         raise InputError("time_limit", time_limit, "must be positive")
-    sol = _dispatch(problem, backend, form, time_limit, dict(options or {}))
+    if not isinstance(compact, bool):
+        raise InputError("compact", compact, "must be True or False")
+    sol = _dispatch(problem, backend, form, time_limit, dict(options or {}), compact)
     return replace(sol, stats={**sol.stats, "restriction": problem.restriction,
                                "allowed_pairs": problem.n_assignments})
 
 
-def _dispatch(problem, backend, form, time_limit, options) -> CorridorSolution:
+def _dispatch(problem, backend, form, time_limit, options, compact) -> CorridorSolution:
     start = time.perf_counter()
     options.setdefault("verbose", _LOG.isEnabledFor(logging.DEBUG))
     empty = problem.empty_hops()
@@ -136,7 +139,7 @@ def _dispatch(problem, backend, form, time_limit, options) -> CorridorSolution:
     try:
         if backend == "gcs":
             return _solve_gcs(problem, time_limit, options, start)
-        mip = to_conic_mip(problem, form)
+        mip = to_conic_mip(problem, form, compact=compact)
         cutoff = options.pop("cutoff", None)
         if cutoff is None:
             return _solve_in_child(problem, mip, backend, time_limit, options, start)

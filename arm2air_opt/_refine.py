@@ -223,7 +223,7 @@ class _Gate:
     def passed_by(self, cand: Candidate | None, *, learned: bool = True, costly: bool = True) -> str | None:
         """Which bound lets ``cand`` skip the topology search (None: none). ``learned``:
         whether the estimate may decide yet; ``costly``: whether the relaxation may be solved
-        (10-60 ms) for a longest hop not yet checked. The last pass is remembered
+        (5-20 ms) for a longest hop not yet checked. The last pass is remembered
         (``decided``): the final endpoint adjustment may trade a hair of longest hop for a
         better objective, and the record then still says what stopped the search."""
         label = self._passing(cand, learned, costly)
@@ -338,7 +338,7 @@ def arm2air(ctx: SolveContext) -> Result:
         # (they come first) is polished or shown unable to beat the best: an estimate above the
         # optimum would pass the first fair one (val/000: a top-1 hypothesis 3 % short passed
         # while hypothesis 2 polished to the optimum). The relaxation is solved then too, and
-        # not for the later candidates: they seldom gain, and each relaxation costs 10-60 ms.
+        # not for the later candidates: they seldom gain, and each relaxation costs 5-20 ms.
         if gate.passed_by(best, learned=tried >= len(proposals.relays), costly=tried == len(proposals.relays)):
             break
     ctx.solver["candidates_polished"] = tried - screen.skipped
@@ -377,7 +377,7 @@ def arm2air(ctx: SolveContext) -> Result:
                 # Its hops are then no longer than the cutoff, and that prunes regions too.
                 options["cutoff"] = (1 - _MIN_GAIN) * best.metrics.d_max_m
                 sub = reach_pruned(sub, options["cutoff"])
-            sol = ctx.mi(sub, opts.topology_backend, options=options)
+            sol = ctx.mi(sub, opts.topology_backend, options=options, compact=opts.topology_compact)
             if sol.relays is None:
                 continue
             if (bound := screen.worth_polishing(sol.assignment, best)) is None:

@@ -1,6 +1,7 @@
 """The corridor model's conic MIP, as written for the backends: a chain with its assignment is
-a point of it in both forms, a relay outside its region is not, and with one region per hop
-its relaxation is the assignment's cone program."""
+a point of it in every form, on box and polytope regions, a relay outside its region is not;
+box regions need no face rows; the forms relax as tightly as they should, and with one region
+per hop the relaxation is the assignment's cone program."""
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import pytest
 import arm2air_opt as ao
 from arm2air_opt import assignment_bound, build_corridor_problem, infer_assignment, to_conic_mip
 from arm2air_opt._relaxation_bound import solve_relaxation
-from conftest import detour_chain, wall_scenario
+from conftest import corner_cut_corridors, detour_chain, wall_scenario
 
 _TOL = 1e-9
 
@@ -23,26 +24,18 @@ def wall():
     return scn, problem, chain, assignment
 
 
-def _point(mip, problem, chain, assignment) -> np.ndarray:
-    """z of the chain: relays, longest hop, the assignment's binaries and (hull form) the
-    copy of each relay end in its hop's region, zero in the others."""
-    z = np.zeros(mip.n_vars)
-    relays = chain[1:-1]
-    z[mip.x_index] = relays
-    z[mip.d_index] = np.linalg.norm(np.diff(chain, axis=0), axis=1).max()
-    for k, (h, r) in zip(mip.y_index, mip.y_pairs):
-        z[k] = float(assignment[h] == r)
-    if mip.form == "hull":
-        copy = mip.y_index[-1] + 1                                    # the first copy variable
-        for h in range(problem.n_hops):
-            for i in (h, h + 1):
-                if 1 <= i <= problem.n_relays:
-                    for r in np.flatnonzero(problem.allowed[h]):
-                        if r == assignment[h]:
-                            z[copy:copy + 3] = relays[i - 1]
-                        copy += 3
-        assert copy == mip.n_vars
-    return z
+@pytest.fixture(scope="module")
+def cut_wall(wall):
+    """The wall map's boxes with a corner cut off each: the same regions for the chain, as
+    polytopes."""
+    scn, _, chain, _ = wall
+    problem = build_corridor_problem(scn, corner_cut_corridors(ao.free_space_corridors(scn)))
+    assignment = infer_assignment(problem, chain)
+    assert assignment is not None
+    return scn, problem, chain, assignment
+
+
+FORMS = [("bigm", False), ("bigm", True), ("hull", False), ("hull", True)]
 
 
 def _violation(mip, z) -> float:
@@ -54,34 +47,72 @@ def _violation(mip, z) -> float:
     return float(worst)
 
 
-@pytest.mark.parametrize("form", ["bigm", "hull"])
-def test_a_chain_with_its_assignment_is_a_point_of_the_model(wall, form):
-    scn, problem, chain, assignment = wall
-    mip = to_conic_mip(problem, form)
-    assert _violation(mip, _point(mip, problem, chain, assignment)) <= _TOL
+@pytest.mark.parametrize("regions", ["wall", "cut_wall"])
+@pytest.mark.parametrize("form, compact", FORMS)
+def test_a_chain_with_its_assignment_is_a_point_of_the_model(regions, form, compact, request):
+    scn, problem, chain, assignment = request.getfixturevalue(regions)
+    mip = to_conic_mip(problem, form, compact=compact)
+    assert _violation(mip, mip.point(chain, assignment)) <= _TOL
     # the same binaries with a relay moved into the wall break some row
     moved = chain.copy()
     moved[4] = [45.0, 45.0, 5.0]
-    assert _violation(mip, _point(mip, problem, moved, assignment)) > 0.1
+    assert _violation(mip, mip.point(moved, assignment)) > 0.1
 
 
-@pytest.mark.parametrize("form", ["bigm", "hull"])
-def test_with_one_region_per_hop_the_relaxation_is_the_cone_program(wall, form):
+def test_compact_box_regions_need_no_face_rows_and_polytopes_keep_theirs(wall, cut_wall):
+    """Compact, on a box map both forms are one model: each relay end in its region's box by
+    six rows, the regions' faces all implied. A cut corner keeps one face row (big-M) or copy
+    (hull) per pair. The full forms keep every face, or copy every pair."""
+    _, boxes, _, _ = wall
+    bigm, hull = to_conic_mip(boxes, "bigm", compact=True), to_conic_mip(boxes, "hull", compact=True)
+    assert (bigm.M != hull.M).nnz == 0 and bigm.n_vars == hull.n_vars and hull.copy_index.size == 0
+    ends = 2 * boxes.n_relays
+    overlap = int(boxes.allowed[:-1].sum() + boxes.allowed[1:].sum())     # a row per region, both ways
+    assert bigm.n_rows == boxes.n_hops + overlap + 6 * ends
+    _, cut, _, _ = cut_wall
+    n_end_pairs = sum(int(cut.allowed[h].sum()) * ((h >= 1) + (h < cut.n_relays)) for h in range(cut.n_hops))
+    assert to_conic_mip(cut, "bigm", compact=True).n_rows == bigm.n_rows + n_end_pairs   # one face per pair
+    assert len(to_conic_mip(cut, "hull", compact=True).copy_index) == ends + n_end_pairs  # + a box copy per end
+    assert len(to_conic_mip(boxes, "hull").copy_index) == n_end_pairs
+    faces = to_conic_mip(boxes, "bigm").n_rows - boxes.n_hops - overlap      # no box rows: faces only
+    assert faces >= n_end_pairs
+
+
+@pytest.mark.parametrize("regions", ["wall", "cut_wall"])
+def test_the_hull_relaxes_to_one_bound_in_both_writings_and_big_m_no_higher(regions, request):
+    scn, problem, chain, assignment = request.getfixturevalue(regions)
+    relaxed = {}
+    for form, compact in FORMS:
+        mip = to_conic_mip(problem, form, compact=compact)
+        status, z = solve_relaxation(mip)
+        assert status == "solved"
+        relaxed[form, compact] = z[mip.d_index]
+    assert relaxed["hull", True] == pytest.approx(relaxed["hull", False], rel=1e-6)
+    # big-M relaxes no higher than the hull; compact, on boxes, just as high
+    assert relaxed["bigm", False] <= relaxed["bigm", True] * (1 + 1e-6)
+    assert relaxed["bigm", True] <= relaxed["hull", True] * (1 + 1e-6)
+    if regions == "wall":
+        assert relaxed["bigm", True] == pytest.approx(relaxed["hull", True], rel=1e-6)
+
+
+@pytest.mark.parametrize("form, compact", FORMS)
+def test_with_one_region_per_hop_the_relaxation_is_the_cone_program(wall, form, compact):
     scn, problem, chain, assignment = wall
-    mip = to_conic_mip(problem.fix_assignment(assignment), form)
+    mip = to_conic_mip(problem.fix_assignment(assignment), form, compact=compact)
     status, z = solve_relaxation(mip)
     assert status == "solved"
     assert z[mip.d_index] == pytest.approx(assignment_bound(problem, assignment).longest_hop_m, rel=1e-6)
 
 
-@pytest.mark.parametrize("form", ["bigm", "hull"])
-def test_the_relaxation_leaves_out_only_bounds_that_the_rows_imply(wall, form):
+@pytest.mark.parametrize("form, compact", FORMS)
+def test_the_relaxation_leaves_out_only_bounds_that_the_rows_imply(wall, form, compact):
     from dataclasses import replace
 
     scn, problem, chain, assignment = wall
-    mip = to_conic_mip(problem, form)
+    mip = to_conic_mip(problem, form, compact=compact)
     assert mip.ub_implied[mip.y_index].all() and not mip.lb_implied[mip.y_index].any()
     assert not (mip.lb_implied[mip.x_index].any() or mip.ub_implied[mip.x_index].any())
+    assert mip.lb_implied[mip.copy_index].all() and mip.ub_implied[mip.copy_index].all()
     lean, z = solve_relaxation(mip)
     full, z_full = solve_relaxation(replace(mip, lb_implied=None, ub_implied=None))
     assert lean == full == "solved"

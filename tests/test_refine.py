@@ -14,7 +14,7 @@ from scipy.optimize import minimize
 import arm2air_opt as ao
 from arm2air_opt._cli import main as cli
 
-from conftest import box_city_violations, detour_chain, wall_scenario
+from conftest import box_city_violations, corner_cut_corridors, detour_chain, wall_scenario
 
 logging.getLogger("drake").setLevel(logging.WARNING)
 
@@ -116,10 +116,13 @@ def test_graph_backend_bounds_the_wall_detour_from_below():
 
 
 def test_big_m_and_convex_hull_forms_agree():
+    """On polytope regions (box regions make the two forms one model, see test_conic_mip)."""
     scn = wall_scenario()
-    _, prob = _problem(scn)
+    corridors, _ = _problem(scn)
+    prob = ao.build_corridor_problem(scn, corner_cut_corridors(corridors))
     big_m = ao.solve_corridor_problem(prob, "scip", form="bigm", time_limit=60)
     hull = ao.solve_corridor_problem(prob, "scip", form="hull", time_limit=60)
+    assert big_m.status is hull.status is ao.Status.OPTIMAL
     assert big_m.objective == pytest.approx(hull.objective, rel=1e-6)
     assert ao.to_conic_mip(prob, "hull").n_vars > ao.to_conic_mip(prob, "bigm").n_vars
 
@@ -205,6 +208,33 @@ def test_bad_backend_and_form_names_are_rejected():
         ao.solve_corridor_problem(prob, "gurobi")
     with pytest.raises(ao.InputError, match="form"):
         ao.to_conic_mip(prob, "tight")
+    with pytest.raises(ao.InputError, match="compact"):
+        ao.solve_corridor_problem(prob, "highs", compact="yes")
+    with pytest.raises(ao.InputError, match="topology_compact"):
+        ao.RefineOptions(topology_compact=1)
+
+
+def test_the_topology_search_writes_the_compact_model_and_micp_the_full_one(monkeypatch):
+    from arm2air_opt import _context
+
+    written = []
+    solve_it = _context.solve_corridor_problem
+
+    def spy(problem, backend, **kw):
+        written.append(kw["compact"])
+        return solve_it(problem, backend, **kw)
+
+    monkeypatch.setattr(_context, "solve_corridor_problem", spy)
+    scn = wall_scenario()
+    never_passes = dict(quality_slack=-0.1, learned_slack=None)     # so the search always runs
+    res = ao.solve(scn, options=ao.RefineOptions(**never_passes), time_limit=60)
+    assert res.solver["topology_search"] and written and all(written)
+    written.clear()
+    ao.solve(scn, options=ao.RefineOptions(**never_passes, topology_compact=False), time_limit=60)
+    assert written and not any(written)
+    written.clear()
+    ao.solve(scn, method="micp", time_limit=60)
+    assert written == [False]
 
 
 # ------------------------------------------------------------------ NLP
@@ -413,7 +443,7 @@ def test_micp_keeps_time_for_the_polish_of_a_timed_out_incumbent(monkeypatch):
                                       time_limit=60)
     limits = []
 
-    def runs_to_its_limit(problem, backend, *, form, time_limit, options=None):
+    def runs_to_its_limit(problem, backend, *, form, time_limit, options=None, compact=False):
         limits.append(time_limit)
         return with_fields(exact, status=ao.Status.TIMEOUT, message="time limit reached")
 
