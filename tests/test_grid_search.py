@@ -131,6 +131,23 @@ def test_octile_norm_is_the_free_grid_distance():
     np.testing.assert_allclose(gs.octile_distance(grid, offsets), dist, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("planar", [False, True])
+def test_the_graph_written_as_csr_is_the_edge_list_one(planar):
+    """``FreeGrid.graph`` writes CSR directly; the same matrix, entry for entry and in the same
+    order, as ``edges`` through COO (what the coarse route's Dijkstra ran on before)."""
+    scn, _, _ = random_city(3)
+    grid = ao.FreeGrid(scn, pitch=0.7, altitude=2.0 if planar else None)
+    rows, cols, weights = grid.edges()
+    n = grid.n_cells
+    for extra in (0, 2):
+        expected = coo_matrix((weights, (rows, cols)), shape=(n + extra, n + extra)).tocsr()
+        got = grid.graph(extra_nodes=extra)
+        assert got.has_canonical_format and expected.has_canonical_format
+        np.testing.assert_array_equal(got.indptr, expected.indptr)
+        np.testing.assert_array_equal(got.indices, expected.indices)
+        np.testing.assert_array_equal(got.data, expected.data)
+
+
 @pytest.mark.skipif(not gs.HAVE_NUMBA, reason="numba is not installed: only the plain-Python kernel exists")
 def test_the_compiled_and_the_plain_python_kernel_agree():
     scn, start, goal = random_city(3)
