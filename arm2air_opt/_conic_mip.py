@@ -6,8 +6,8 @@ Each relay end lies in the bounding box of its hop's region by six rows over the
 (every generated map) no region needs a face row or a copy, and the big-M and hull forms are
 one model. On the first full comm-holdout map (348 assignments) that is 782 rows where per-face
 big-M rows made 3,283, and 370 variables where the hull's copies made 2,440. The 13 topology
-MILPs of the test maps' searches took 1.34 s where they took 1.44 s (HiGHS; one of them
-slower), and Clarabel's relaxations half the time. A face that a region's box does not imply
+MILPs of the test maps' searches took 1.31-1.40 s in all where they took 1.44-1.50 s (HiGHS,
+two passes; one of them slower), and Clarabel's relaxations half the time. A face that a region's box does not imply
 (a polytope region) keeps a big-M row, or in hull form a copy of the pair.
 
 The rows are written a block at a time with numpy (one block per hop, and one for every relay
@@ -197,8 +197,9 @@ def to_conic_mip(problem: CorridorProblem, form: str = "bigm", *, compact: bool 
     in hull form a copy of the pair). On box maps the two forms are then one model, with no
     face row and no copy. Otherwise (the default) every face is a big-M row, or every pair a
     copy in hull form. The relaxation bound takes the compact form (Clarabel in half the time,
-    the same bound); SCIP solved the full model faster (on 3 of 4 test maps: 9 to 21 s against
-    9.5 to 27 s), so the mixed-integer backends keep it unless asked.
+    the same bound); SCIP solved the full model faster on 3 of 4 test maps (8.5, 14.2 and 21.0 s
+    against 9.5, 18.6 and 27.2 s; the fourth 9.2 against 6.5 s), so the mixed-integer backends
+    keep it unless asked.
     """
     if form not in FORMS:
         raise InputError("form", form, f"must be one of {list(FORMS)}")

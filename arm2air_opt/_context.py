@@ -86,7 +86,8 @@ class RefineOptions:
     # The topology search's model in compact form (``to_conic_mip``): on the 13 test maps that
     # search, the solve's per-map best of two interleaved passes fell from 0.36 to 0.27 s on
     # comm-holdout 40025 and from 0.48 to 0.43 s on 40005 (HiGHS), one map rose (40011: 0.64 to
-    # 0.70 s), and every chain's bottleneck stayed within 2e-6 of its own. ``micp`` keeps the full form, which SCIP solves faster.
+    # 0.70 s), and every chain's bottleneck stayed within 2e-6 of its own. ``micp`` keeps the
+    # full form, which SCIP solves faster.
     topology_compact: bool = True
     mi_form: str = "bigm"
     adjust_rounds: int = 3

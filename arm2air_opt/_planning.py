@@ -146,6 +146,8 @@ class FreeGrid:
         each row's moves in the order of their column: the matrix that ``edges`` through COO
         gives. With the end points' joins added as a small matrix, not concatenated to the
         edge list, a grid route took 18 ms instead of 24 (the same routes on 168 maps)."""
+        if isinstance(extra_nodes, bool) or not isinstance(extra_nodes, (int, np.integer)) or extra_nodes < 0:
+            raise InputError("extra_nodes", extra_nodes, "must be an integer >= 0")
         shape = self.free.shape
         moves = self.offsets @ np.array([shape[1] * shape[2], shape[2], 1])
         order = np.argsort(moves)                                   # ascending columns in a row

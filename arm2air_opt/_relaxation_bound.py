@@ -6,14 +6,15 @@ Every chain whose longest hop is at most T has relay i within i T of the gateway
 (reach pruning at T, much tighter than at r_max when T is near the straight-line bound). On
 that pruned model, the convex-hull form with its binaries relaxed to [0, 1] is the tightest
 convex relaxation of the disjunction (the perspective of each region; for box regions its
-projection, see ``_conic_mip``) and a second-order cone program. If it has no point with D <= T, if pruning leaves a hop no region, or if its least D
-exceeds T, then the corridor model has no chain with a longest hop of at most T: its optimum
-is above T. The pipeline's quality gate asks for the T at which a verified chain would be
-good enough; on 22 of the 39 test maps this settled it for the pipeline's chain, in
-10-60 ms, where the mixed-integer search took 0.1-0.2 s to say as much of a neighbourhood.
-In compact form (each relay end in its region's box, the hull's projection on box regions)
-a check takes 7.7 ms (median of 34 on the test maps; at most 19 ms) where the full form, a
-copy of each relay end per region, took 18 ms (at most 57).
+projection, see ``_conic_mip``) and a second-order cone program. If it has no point with
+D <= T, if pruning leaves a hop no region, or if its least D exceeds T, then the corridor
+model has no chain with a longest hop of at most T: its optimum is above T. The pipeline's
+quality gate asks for the T at which a verified chain would be good enough; on 22 of the 39
+test maps this settled it for the pipeline's chain, in 10-60 ms, where the mixed-integer
+search took 0.1-0.2 s to say as much of a neighbourhood. In compact form (each relay end in
+its region's box, the hull's projection on box regions) a check takes 7.7 ms (median of 34 on
+the test maps; at most 19 ms) where the full form, a copy of each relay end per region, took
+18 ms (at most 57).
 
 Rounding the relaxed solution to an assignment, on the maps it did not settle, seldom beat
 the pipeline's chain (each hop to its largest binary: 1 of 17 maps; 30 paths sampled from
@@ -85,7 +86,8 @@ def relaxation_bound(problem: CorridorProblem, threshold_m: float) -> Relaxation
         # Should Clarabel stall short of its tolerances on the compact form, the full one (a
         # copy per pair: the same relaxation, conditioned otherwise) is solved instead. At
         # Clarabel's default regularisation the compact form stalled on 18 of 435 relaxations
-        # and the full one on none; at ours, neither on any of 428 others.
+        # and the full one on none of them (on 2 of 428 others); at ours the compact form
+        # stalled on none of either set.
         mip = to_conic_mip(pruned, "hull")
         status, z = solve_relaxation(mip)
     if status == "infeasible":
