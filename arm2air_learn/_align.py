@@ -243,12 +243,10 @@ def query_skeleton(scenario: ao.Scenario, skeletons, n_nodes=None, *, k: int | N
 
 def _best_aligned(scenario: ao.Scenario, p_hat: np.ndarray) -> tuple[int, np.ndarray]:
     chains = align_many(p_hat, scenario)                                    # (M, N+2, 3)
-    # The verifier's LoS test alone (evaluate_many's other metrics are not needed here and
-    # cost as much again): hops blocked at the scenario's clearance, as evaluate_many judges.
-    hops = chains.shape[1] - 1
-    seg, _ = ao.segments_blocked(chains[:, :-1].reshape(-1, 3), chains[:, 1:].reshape(-1, 3), scenario.obstacles,
-                                 ao.LOS_TOL_M - scenario.clearance_m)
-    blocked = np.bincount(np.unique(seg) // hops, minlength=len(chains))   # (M,)
+    # The verifier's line-of-sight test alone (evaluate_many's other metrics are not needed
+    # here and cost as much again)
+    seg, _ = ao.blocked_hops(scenario, chains)
+    blocked = np.bincount(np.unique(seg) // (chains.shape[1] - 1), minlength=len(chains))   # (M,)
     d_max = np.linalg.norm(np.diff(chains, axis=1), axis=2).max(axis=1)     # (M,)
     u, v, _ = _horizontal_axis(scenario)
     lateral = np.abs((chains[:, 1:-1, :2] - scenario.gateway[:2]) @ v)      # (M, N)

@@ -37,8 +37,8 @@ from ._warmstart import (COLD_LOAD_ALLOWANCE_S, ENTRY_POINT_GROUP, ChainStart, C
                          StraightLineStart, WarmStart, default_warm_start, default_warm_start_loaded)
 from ._detour_bound import detour_bound
 from ._relaxation_bound import RelaxationBound, reach_pruned, relaxation_bound
-from ._metrics import (LENGTH_TOL_M, RATE_RTOL, Metrics, MetricsBatch, as_chain, evaluate, evaluate_many, straight_chain,
-                       straight_line_bound)
+from ._metrics import (LENGTH_TOL_M, RATE_RTOL, Metrics, MetricsBatch, as_chain, blocked_hops, evaluate, evaluate_many,
+                       straight_chain, straight_line_bound)
 from ._result import Result, Status
 from ._scenario import CLEARANCE_PER_RANGE, MAX_BUILDINGS, MAX_LENGTH_M, MAX_RELAYS, Provenance, RangeWarning, Scenario, Workspace
 from ._scenario_io import load_scenario, save_scenario, scenario_from_dict, scenario_to_dict, scenario_to_json
@@ -62,7 +62,7 @@ __all__ = [
     "plot_search_cost", "ENDPOINT_TOL_M", "view",
     # verification, chains and results
     "LENGTH_TOL_M", "LOS_TOL_M", "MAX_PATHLOSS_EXPONENT", "MIN_MODEL_DISTANCE_M", "fresnel_radius_m", "RATE_RTOL", "Metrics", "MetricsBatch",
-    "Result", "Status", "as_chain", "coarse_chain", "evaluate", "evaluate_many", "segments_blocked",
+    "Result", "Status", "as_chain", "blocked_hops", "coarse_chain", "evaluate", "evaluate_many", "segments_blocked",
     "straight_chain", "straight_line_bound", "detour_bound",
     # what path planners share
     "FreeGrid", "PlannerValidity", "grid_route_chain", "line_of_sight_hops", "path_to_chain", "resample_path", "spread_hops",

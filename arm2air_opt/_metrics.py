@@ -19,8 +19,8 @@ from ._geometry import LOS_TOL_M, segments_blocked
 from ._scenario import MAX_LENGTH_M, Scenario
 from ._validate import dataclass_eq, numeric_leaves
 
-__all__ = ["Metrics", "MetricsBatch", "evaluate", "evaluate_many", "as_chain", "straight_chain", "straight_line_bound",
-           "LENGTH_TOL_M", "RATE_RTOL"]
+__all__ = ["Metrics", "MetricsBatch", "evaluate", "evaluate_many", "blocked_hops", "as_chain", "straight_chain",
+           "straight_line_bound", "LENGTH_TOL_M", "RATE_RTOL"]
 
 LENGTH_TOL_M = 1e-6
 RATE_RTOL = 1e-6
@@ -240,6 +240,17 @@ def evaluate(scenario: Scenario, chain, prior=None) -> Metrics:
     return evaluate_many(scenario, full, priors)[0]
 
 
+def blocked_hops(scenario: Scenario, chains) -> tuple[np.ndarray, np.ndarray]:
+    """The hops of chains ((K, M, 3), M >= 2 points each) that a building blocks, at the
+    scenario's clearance, as the verifier judges line of sight: (hop, part) of every blocked
+    pair, hop h of chain k numbered k (M - 1) + h (``segments_blocked``)."""
+    x = _finite_points(chains, "chains")
+    if x.ndim != 3 or x.shape[1] < 2:
+        raise ChainError("chains", x.shape, "must have shape (K, M >= 2, 3)")
+    return segments_blocked(x[:, :-1].reshape(-1, 3), x[:, 1:].reshape(-1, 3), scenario.obstacles,
+                            LOS_TOL_M - scenario.clearance_m)
+
+
 def evaluate_many(scenario: Scenario, chains, priors=None) -> MetricsBatch:
     """Verify K chains at once.
 
@@ -258,8 +269,7 @@ def evaluate_many(scenario: Scenario, chains, priors=None) -> MetricsBatch:
 
     starts, ends = x[:, :-1], x[:, 1:]
     hop_dist = np.linalg.norm(ends - starts, axis=2)
-    seg, bld = segments_blocked(starts.reshape(-1, 3), ends.reshape(-1, 3), scenario.obstacles,
-                                LOS_TOL_M - scenario.clearance_m)
+    seg, bld = blocked_hops(scenario, x)
     hop_los = np.ones(k * (n + 1), dtype=bool)
     hop_los[seg] = False
     hop_los = hop_los.reshape(k, n + 1)

@@ -127,8 +127,7 @@ class FreeGrid:
         for off in self.offsets:
             if tuple(off) < (0, 0, 0):
                 continue
-            src = tuple(slice(max(0, -o), s - max(0, o)) for o, s in zip(off, shape))
-            dst = tuple(slice(max(0, o), s - max(0, -o)) for o, s in zip(off, shape))
+            src, dst = _shifted(off, shape)
             both = self.free[src] & self.free[dst]
             a, b = index[src][both], index[dst][both]
             w = float(np.linalg.norm(off * self.step))
@@ -153,8 +152,7 @@ class FreeGrid:
         order = np.argsort(moves)                                   # ascending columns in a row
         valid = np.zeros(shape + (len(order),), dtype=bool)
         for k, off in enumerate(self.offsets[order]):
-            src = tuple(slice(max(0, -o), s - max(0, o)) for o, s in zip(off, shape))
-            dst = tuple(slice(max(0, o), s - max(0, -o)) for o, s in zip(off, shape))
+            src, dst = _shifted(off, shape)
             valid[src + (k,)] = self.free[src] & self.free[dst]
         row, move = np.nonzero(valid.reshape(self.n_cells, len(order)))
         lengths = np.linalg.norm(self.offsets[order] * self.step, axis=1)
@@ -211,6 +209,14 @@ class FreeGrid:
             path.append(node)
             node = pred[node]
         return np.vstack([start, self.centres(np.array(path[::-1], dtype=np.int64)), goal])
+
+
+def _shifted(offset, shape) -> tuple[tuple[slice, ...], tuple[slice, ...]]:
+    """Index slices of the cells that have a neighbour ``offset`` away in a grid of ``shape``,
+    and of those neighbours, in the same order."""
+    src = tuple(slice(max(0, -o), n - max(0, o)) for o, n in zip(offset, shape))
+    dst = tuple(slice(max(0, o), n - max(0, -o)) for o, n in zip(offset, shape))
+    return src, dst
 
 
 def _in_grown_polygon(poly: np.ndarray, pts: np.ndarray, grow: float) -> np.ndarray:

@@ -17,6 +17,16 @@ def test_straight_chain_through_the_wall_is_infeasible_and_names_the_blocked_hop
     assert len([r for r in reasons if "line of sight" in r]) == 2
 
 
+def test_blocked_hops_numbers_each_blocked_hop_of_each_chain(wall):
+    chains = np.stack([detour_chain(wall), ao.straight_chain(wall)])
+    hop, part = ao.blocked_hops(wall, chains)
+    n_hops = chains.shape[1] - 1
+    assert sorted(hop.tolist()) == [n_hops + 3, n_hops + 4] and set(part.tolist()) == {0}   # the second chain's hops 3, 4
+    assert ao.blocked_hops(wall, chains[:, :5])[0].tolist() == [4 + 3]    # shorter chains number their own hops
+    with pytest.raises(ao.ChainError, match="chains"):
+        ao.blocked_hops(wall, chains[0])
+
+
 def test_metrics_of_a_hand_built_chain(wall):
     chain = detour_chain(wall)
     m = ao.evaluate(wall, chain, prior=ao.straight_chain(wall))

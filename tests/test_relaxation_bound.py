@@ -28,6 +28,25 @@ def test_no_threshold_at_or_above_a_chain_is_certified_and_below_the_straight_li
     assert far.certified and far.reason == "reach"
 
 
+def test_a_stall_on_the_compact_form_is_settled_by_the_full_one(monkeypatch):
+    from arm2air_opt import _relaxation_bound
+
+    scn = wall_scenario()
+    problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
+    threshold = 0.999 * straight_line_bound(scn)
+    expected = relaxation_bound(problem, threshold)
+    solve_it, solved = _relaxation_bound.solve_relaxation, []
+
+    def stalls_on_the_compact_form(mip):
+        solved.append(mip.copy_index.size > 0)
+        return ("AlmostSolved", None) if not mip.copy_index.size else solve_it(mip)
+
+    monkeypatch.setattr(_relaxation_bound, "solve_relaxation", stalls_on_the_compact_form)
+    check = relaxation_bound(problem, threshold)
+    assert solved == [False, True]                      # compact (box map: no copies), then full
+    assert check.certified == expected.certified and check.reason == expected.reason
+
+
 @pytest.fixture(scope="module")
 def certified_val_map():
     """Validation map 3: the pipeline's chain passes the gate by the relaxation alone."""
