@@ -45,15 +45,18 @@ class RefineOptions:
     corridor_method: str = "auto"          # "boxes", "iris" or "auto"
     weights: NLPWeights = field(default_factory=NLPWeights)
     lateral_samples: int = 4               # geometrically diverse candidates
+    # And chains at the corridor's ceiling, over the roofs below it (``_refine._candidates``).
+    overfly_samples: int = 5
     # The topology search is skipped when the bottleneck capacity is at least (1 - slack) times
     # the capacity at a certified lower bound on the longest hop (so at least that share of the
     # optimum's); selected on the validation split by `python -m studies.tune_refine`.
-    quality_slack: float = 0.02
+    quality_slack: float = 0.015
     # Or at least (1 - learned_slack) times the capacity at the warm start's estimate of the
     # optimum's longest hop (uncertified; None: never trust an estimate), once every hypothesis
     # of the start is polished. Selected on the validation split by `python -m studies.tune_refine`
-    # with the shipped learned start: 0.01 and 0.02 both 30/30 within 1 %, 9 searches (off: 12).
-    learned_slack: float | None = 0.01
+    # with the shipped learned start: since the region-graph bound certifies the chains the
+    # estimate used to pass, 0.01 and 0.02 saved no search there, so no estimate is trusted.
+    learned_slack: float | None = None
     # The warm start's proposals are polished in geometric order (``geometric_order``), not in
     # the start's own rank (None: keep it): by the longest hop, plus this weight times how far
     # the repair's regions are violated (m), plus ``rank_bound_weight`` times the repaired
@@ -69,6 +72,9 @@ class RefineOptions:
     # Whether the gate may use the detour bound besides the straight-line bound (both are
     # certified; the detour bound costs a few ms, once, when a chain misses the other).
     detour_bound: bool = True
+    # And the region-graph bound (``_region_graph_bound``, certified for the corridor model; 1-5
+    # ms, tried for every candidate that is the best so far).
+    region_graph_bound: bool = True
     # And the corridor model's convex relaxation (``_relaxation_bound``, certified; 5-20 ms,
     # tried once every proposal is polished and after each topology step that gains, before the
     # learned estimate is trusted).
@@ -103,11 +109,15 @@ class RefineOptions:
     def __post_init__(self) -> None:
         if self.topology_backend not in BACKENDS:
             raise InputError("topology_backend", self.topology_backend, f"must be one of {list(BACKENDS)}")
-        for name in ("detour_bound", "relaxation_bound", "topology_compact"):
+        for name in ("detour_bound", "region_graph_bound", "relaxation_bound", "topology_compact"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(name, getattr(self, name), "must be True or False")
         if not isinstance(self.weights, NLPWeights):
             raise InputError("weights", self.weights, "must be an NLPWeights")
+        for name in ("lateral_samples", "overfly_samples", "adjust_rounds"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise InputError(name, value, "must be a non-negative integer")
         for name in ("rank_violation_weight", "rank_bound_weight", "rank_surprise_weight"):
             if getattr(self, name) is None and name == "rank_violation_weight":
                 continue

@@ -4,7 +4,8 @@ Methods (by name):
 
 - ``arm2air``: the paper's refinement (Algorithm 1, lines 7-10). Candidates from the warm
   start (every proposal of a start that gives several, in ``proposal_order``), the prior, a
-  blend of the two, the coarse grid route and laterally displaced samples; each candidate's
+  blend of the two, the coarse grid route, laterally displaced samples and overfly samples
+  (the top proposal at the corridor's ceiling, over the roofs just below it); each candidate's
   hops are assigned the free regions that already hold them (or, where a hop lies in none, the
   regions the hops violate least that meet from hop to hop, ``nearest_assignment``) and
   polished by the NLP from the optimum of the assignment's cone program (``_assignment_bound``:
@@ -13,9 +14,10 @@ Methods (by name):
   objective. The quality gate stops at the first chain good enough: its bottleneck capacity
   within ``quality_slack`` of the capacity at a certified lower bound on the longest hop (the
   straight-line bound, or the detour bound around buildings too tall to overfly, see
-  ``_detour_bound``, both valid for every verified chain; or the corridor model's convex
-  relaxation, ``_relaxation_bound``, valid for the corridor model's chains, solved once every
-  proposal is polished and again after each topology step that gains), or within
+  ``_detour_bound``, both valid for every verified chain; or, valid for the corridor model's
+  chains, the region-graph bound, ``_region_graph_bound``, a few milliseconds for each chain
+  that is the best so far, and the corridor model's convex relaxation, ``_relaxation_bound``,
+  solved once every proposal is polished and again after each topology step that gains), or within
   ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
   uncertified, and only once every proposal is polished; ``solver["gate"]`` says which).
   When no candidate passes, even after endpoint adjustment of the best one, a topology
@@ -52,6 +54,7 @@ from ._errors import DeadlineExceeded, InputError, within
 from ._methods import get_method, register_method
 from ._isolate import prestart
 from ._mi_backends import BACKENDS, CUTOFF_BACKENDS, EXACT_BACKENDS
+from ._region_graph_bound import RegionGraphBound, region_graph_bound
 from ._relaxation_bound import RelaxationBound, reach_pruned, relaxation_bound
 from ._result import Result, Status
 from ._scenario import Scenario
@@ -62,6 +65,10 @@ from ._warmstart import ChainStart, Proposals, WarmStart
 __all__ = ["proposal_order", "solve"]
 
 _MIN_GAIN = 0.005          # a topology step that shortens the longest hop by less ends the search
+# Overfly candidates fly this far below the corridor's ceiling (inside the free slabs over the
+# roofs just below it) and are displaced sideways in steps of this share of the span.
+_OVERFLY_BELOW_CEILING_M = 0.3
+_OVERFLY_STEP = 0.06
 # Share of micp's time limit kept for the polish of the backend's solution (at most 1 s). On the
 # 10-relay reproducer at a 4 s limit the SCIP child ran about 0.2 s past its own limit and the
 # NLP's build and polish took 0.14 s: a 5 % reserve still ended in "ran out during the NLP".
@@ -137,11 +144,14 @@ def _no_region_result(ctx: SolveContext) -> Result | None:
 # The methods of this package
 
 
-def _candidates(scn: Scenario, proposals: Proposals, prior: np.ndarray, n_lateral: int, route):
+def _candidates(scn: Scenario, proposals: Proposals, prior: np.ndarray, n_lateral: int, route, n_overfly: int = 0):
     """The warm start's proposals, the prior, its blend with the top proposal, the coarse
     grid route (``route()``: relays or None; a route of the free-space grid, independent of
-    the start), and chains displaced sideways (sin profile, so the ends stay put) by growing
-    fractions of the gateway-target span, alternating sides."""
+    the start), chains displaced sideways (sin profile, so the ends stay put) by growing
+    fractions of the gateway-target span, alternating sides, and ``n_overfly`` overfly chains:
+    the top proposal raised to the corridor's ceiling, not displaced, then displaced by 6 %,
+    12 %, ... of the span, alternating sides (half the laterals' steps: the free slabs over
+    roofs just below the ceiling are narrow)."""
     warm = proposals.relays[0]
     yield from zip(proposals.labels, proposals.relays)
     if not np.allclose(prior, warm):
@@ -152,7 +162,7 @@ def _candidates(scn: Scenario, proposals: Proposals, prior: np.ndarray, n_latera
     axis = scn.target - scn.gateway
     side = np.array([-axis[1], axis[0], 0.0])
     norm = np.linalg.norm(side)
-    if norm == 0 or n_lateral == 0:
+    if norm == 0:
         return
     side /= norm
     s = np.arange(1, scn.relays + 1) / (scn.relays + 1)
@@ -161,22 +171,31 @@ def _candidates(scn: Scenario, proposals: Proposals, prior: np.ndarray, n_latera
     for k in range(n_lateral):
         amount = (0.12 + 0.12 * (k // 2)) * span * (1 if k % 2 == 0 else -1)
         yield f"lateral {amount:+.1f} m", warm + amount * profile
+    ws = scn.workspace
+    ceiling = ws.z_max - min(_OVERFLY_BELOW_CEILING_M, 0.5 * (ws.z_max - ws.z_min))
+    for k in range(n_overfly):
+        amount = _OVERFLY_STEP * ((k + 1) // 2) * span * (1 if k % 2 == 1 else -1)
+        relays = warm + amount * profile
+        relays[:, 2] = ceiling
+        yield f"overfly {amount:+.1f} m", relays
 
 
 class _Gate:
     """When a chain is good enough to skip the topology search: its bottleneck capacity within
     ``slack`` of the capacity at a certified lower bound on the optimum's longest hop (the
     straight-line bound, then the detour bound, computed once when first needed, then the
+    region-graph bound, at most twice per longest hop (``_check_region_graph``), then the
     corridor model's convex relaxation, once per longest hop, when the caller allows the costly
     checks), or within ``learned_slack`` of the capacity at the warm start's estimate of the
     optimum (learned, uncertified; ``None``: never trusted; the caller says when it may decide).
     A certified pass therefore guarantees a bottleneck of at least ``1 - slack`` of the
     optimum's: of every verified chain by the first two bounds, of the corridor model's chains
-    (the optimum ``micp`` certifies) by the relaxation."""
+    (the optimum ``micp`` certifies) by the last two."""
 
     def __init__(self, scenario: Scenario, estimate_m: float | None, slack: float, learned_slack: float | None,
                  detour: Callable[[float], float] | None,
-                 relaxation: Callable[[float], RelaxationBound] | None = None):
+                 relaxation: Callable[[float], RelaxationBound] | None = None,
+                 region_graph: Callable[[float], RegionGraphBound] | None = None, aim_share: float = 0.0):
         self.straight_line_m = straight_line_bound(scenario)
         self.estimate_m = estimate_m
         self.slack = slack
@@ -184,9 +203,17 @@ class _Gate:
         self._channel = scenario.channel
         self._detour = detour           # reference longest hop -> bound; None: not used
         self.detour_m: float | None = None
+        self._region_graph = region_graph   # threshold -> RegionGraphBound; None: not used
+        self._graph_checks: dict[float, RegionGraphBound] = {}  # by threshold
+        self.aim_share = aim_share
         self._relaxation = relaxation   # threshold -> RelaxationBound; None: not used
         self._relaxed: dict[float, RelaxationBound] = {}    # by the longest hop it was asked for
         self.decided: str | None = None                     # the bound of the last pass
+
+    @property
+    def region_graph_m(self) -> float | None:
+        """The largest threshold the region graph certified (None: none)."""
+        return max((c.threshold_m for c in self._graph_checks.values() if c.certified), default=None)
 
     @property
     def relaxation_m(self) -> float | None:
@@ -199,12 +226,12 @@ class _Gate:
 
     @property
     def certified_m(self) -> float:
-        return max(self.straight_line_m, self.detour_m or 0.0, self.relaxation_m or 0.0)
+        return max(self.straight_line_m, self.detour_m or 0.0, self.region_graph_m or 0.0, self.relaxation_m or 0.0)
 
     def certified_share(self, cand: Candidate | None) -> float:
         """The bottleneck of ``cand`` over the capacity at the certified bound: at least its share
         of the optimum's (0 for no feasible chain). At most 1 where ``cand`` is a chain the bound
-        holds for (any verified chain; a chain of the corridor model for the relaxation)."""
+        holds for (any verified chain; a chain of the corridor model for the last two bounds)."""
         if cand is None or not cand.feasible:
             return 0.0
         capacity = self._channel.capacity_bps
@@ -214,11 +241,34 @@ class _Gate:
         capacity = self._channel.capacity_bps
         return float(capacity(d)) >= (1 - slack) * float(capacity(bound_m))
 
-    def _threshold(self, d: float) -> float:
+    def _threshold(self, d: float, slack: float | None = None) -> float:
         """The shortest lower bound on the optimum's longest hop that lets a chain with
-        longest hop ``d`` pass: its capacity there is that of ``d`` over (1 - slack)."""
-        exact = self._channel.range_for_rate_m(float(self._channel.capacity_bps(d)) / (1 - self.slack))
+        longest hop ``d`` pass at ``slack`` (default: the gate's): its capacity there is that of
+        ``d`` over (1 - slack)."""
+        slack = self.slack if slack is None else slack
+        exact = self._channel.range_for_rate_m(float(self._channel.capacity_bps(d)) / (1 - slack))
         return min(d, exact * (1 + 1e-9))       # a hair above, so that d passes at T despite rounding
+
+    def _check_region_graph(self, d: float, *, aim_only: bool = False) -> None:
+        """The region-graph bound for a chain with longest hop ``d``: first at the threshold that
+        would put it at the ``aim_share`` of the optimum (so that the record can say so, and a
+        chain held that close is not adjusted again), then (unless ``aim_only``) at the one that
+        lets it pass."""
+        if self._region_graph is None:
+            return
+        slacks = [] if aim_only else [self.slack]
+        if self.aim_share > 1 - self.slack:
+            slacks.insert(0, 1 - self.aim_share)
+        for slack in slacks:
+            threshold = self._threshold(d, slack)
+            if self.region_graph_m is not None and threshold <= self.region_graph_m:
+                return              # certified already
+            # Not certified at T0: not at any T >= T0 either (its boxes only grow with T).
+            if any(not c.certified and threshold >= c.threshold_m for c in self._graph_checks.values()):
+                continue
+            check = self._graph_checks[threshold] = self._region_graph(threshold)
+            if check.certified:
+                return
 
     def passed_by(self, cand: Candidate | None, *, learned: bool = True, costly: bool = True) -> str | None:
         """Which bound lets ``cand`` skip the topology search (None: none). ``learned``:
@@ -236,12 +286,24 @@ class _Gate:
             return None
         d = cand.metrics.d_max_m
         if self._within(d, self.straight_line_m, self.slack):
-            return "straight-line bound (certified)"
-        if self._detour is not None and self.detour_m is None:
-            # valid for the optimum because d is a verified chain's longest hop
-            self.detour_m = self._detour(d)
-        if self.detour_m is not None and self._within(d, self.detour_m, self.slack):
-            return "detour bound (certified)"
+            label = "straight-line bound (certified)"
+        else:
+            if self._detour is not None and self.detour_m is None:
+                # valid for the optimum because d is a verified chain's longest hop
+                self.detour_m = self._detour(d)
+            if self.detour_m is not None and self._within(d, self.detour_m, self.slack):
+                label = "detour bound (certified)"
+            else:
+                label = None
+        if label is not None:
+            # a pass below the aimed share: the region graph may show it closer (a millisecond
+            # or two, against the endpoint adjustment's polish)
+            if not self._within(d, self.certified_m, 1 - self.aim_share):
+                self._check_region_graph(d, aim_only=True)
+            return label
+        self._check_region_graph(d)
+        if self.region_graph_m is not None and self._within(d, self.region_graph_m, self.slack):
+            return "region-graph bound (certified for the corridor model)"
         if self.relaxation_m is not None and self._within(d, self.relaxation_m, self.slack):
             return "relaxation bound (certified for the corridor model)"
         if costly and self._relaxation is not None and d not in self._relaxed:
@@ -261,13 +323,15 @@ class _Gate:
     def record(self, solver: dict, best: Candidate | None) -> None:
         passed = self.passed_by(best, costly=False) or self.decided
         solver["bound_m"] = {"straight_line": self.straight_line_m, "detour": self.detour_m,
-                             "relaxation": self.relaxation_m}
+                             "region_graph": self.region_graph_m, "relaxation": self.relaxation_m}
         feasible = best is not None and best.feasible
         d = best.metrics.d_max_m if feasible else None
         solver["gap_to_straight_line_bound"] = d / self.straight_line_m - 1.0 if feasible else None
         solver["gap_to_certified_bound"] = d / self.certified_m - 1.0 if feasible else None
         # the bottleneck is at least this share of the optimum's (certified)
         solver["certified_capacity_share"] = self.certified_share(best) if feasible else None
+        solver["region_graph_checks"] = [{"threshold_m": c.threshold_m, "certified": c.certified,
+                                          "emptied_hop": c.emptied_hop} for c in self._graph_checks.values()]
         solver["relaxation_checks"] = [{"threshold_m": c.threshold_m, "certified": c.certified, "reason": c.reason,
                                         "relaxed_m": c.relaxed_m} for c in self._relaxed.values()]
         solver["gate"] = {"passed_by": passed, "learned_estimate_m": self.estimate_m,
@@ -302,8 +366,13 @@ def arm2air(ctx: SolveContext) -> Result:
         with ctx.timed("relaxation_bound"):
             return relaxation_bound(ctx.problem, threshold_m)
 
+    def region_graph(threshold_m: float) -> RegionGraphBound:
+        with ctx.timed("region_graph_bound"):
+            return region_graph_bound(ctx.problem, threshold_m)
+
     gate = _Gate(ctx.scenario, proposals.longest_hop_estimate_m, opts.quality_slack, opts.learned_slack,
-                 detour if opts.detour_bound else None, relaxation if opts.relaxation_bound else None)
+                 detour if opts.detour_bound else None, relaxation if opts.relaxation_bound else None,
+                 region_graph if opts.region_graph_bound else None, opts.adjust_below_share)
     best = None
     tried = repaired = 0
     routed: list = []
@@ -318,7 +387,8 @@ def arm2air(ctx: SolveContext) -> Result:
             routed.append(None if chain is None else chain[1:-1])
         return routed[0]
 
-    for label, relays in _candidates(ctx.scenario, proposals, prior, opts.lateral_samples, route):
+    for label, relays in _candidates(ctx.scenario, proposals, prior, opts.lateral_samples, route,
+                                     opts.overfly_samples):
         if ctx.out_of_time("candidates"):
             break
         assignment, was_repaired = hop_assignment(ctx.problem, ctx.chain(relays))

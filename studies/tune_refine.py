@@ -1,9 +1,11 @@
 """Select the refinement pipeline's quality criterion on the validation split.
 
-    python -m studies.tune_refine [--split val] [--maps 0] [--slacks 0,0.01,0.03,0.05]
-                                  [--learned-slacks 0,0.01,0.02,0.03] [--out runs/tune_refine]
+    python -m studies.tune_refine [--split val] [--maps 0] [--slacks 0.01,0.015,0.02,0.025]
+                                  [--learned-slacks off,0.01,0.02] [--overfly-samples 0,1,3,5,7]
+                                  [--out runs/tune_refine]
 
-The paper fixes every quality criterion on the validation split. Here there are two:
+The paper fixes every quality criterion on the validation split. Here there are two, and the
+number of overfly candidates besides:
 
 - ``RefineOptions.quality_slack``: the topology search is skipped when the bottleneck is
   within that fraction of the capacity at a certified lower bound on the longest hop (the
@@ -14,13 +16,16 @@ The paper fixes every quality criterion on the validation split. Here there are 
   start's estimate of the optimum (uncertified). Tuned with ``arm2air`` from the shipped learned start, every
   slack of ``--learned-slacks`` (``off``: the estimate not trusted), ``quality_slack`` at
   its default.
+- ``RefineOptions.overfly_samples``: how many chains at the corridor's ceiling are tried
+  after the other candidates. Tuned like ``quality_slack`` (the estimate not trusted), every
+  count of ``--overfly-samples``, the slack at its default.
 
 Each map is solved once by the certified ``micp`` (SCIP), or, with ``--reference pipeline``,
 taken from the cached pipeline teachers of ``arm2air_learn``. For each criterion the
 candidates are the slacks whose bottleneck stays within 1 % of the certified optimum on at
 least ``--quota`` of the maps and within 3 % on every map (where none does, the most
 accurate: largest share within 1 %, then smallest worst gap); of them the one with the fewest
-topology searches is chosen, then the smallest slack. Not the fastest median: the search
+topology searches is chosen, then the smallest slack (or count). Not the fastest median: the search
 count decides the time and is exact, where two runs of one configuration differed by 40 % in
 median. Every
 solve is a task of the study runner (rows in ``rows.jsonl`` as they end; a rerun resumes;
@@ -51,9 +56,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m studies.tune_refine", description=__doc__.split("\n\n")[0])
     p.add_argument("--split", choices=sorted(ao.SPLITS), default="val")
     p.add_argument("--maps", type=int, default=0, help="first K maps (default: all)")
-    p.add_argument("--slacks", default="0,0.01,0.03,0.05", help="comma-separated quality slacks")
-    p.add_argument("--learned-slacks", default="off,0,0.01,0.02,0.03",
+    p.add_argument("--slacks", default="0.01,0.015,0.02,0.025", help="comma-separated quality slacks")
+    p.add_argument("--learned-slacks", default="off,0.01,0.02",
                    help="comma-separated learned slacks, 'off' for none ('' to skip the learned start)")
+    p.add_argument("--overfly-samples", default="0,1,3,5,7",
+                   help="comma-separated counts of overfly candidates ('' to skip)")
     p.add_argument("--quota", type=float, default=0.95, help="share of maps within 1 %% (default %(default)s)")
     p.add_argument("--reference", choices=["micp", "pipeline"], default="micp",
                    help="the optimum each gap is taken to: the certified micp (SCIP), or the pipeline teacher "
@@ -69,12 +76,14 @@ def main(argv: list[str] | None = None) -> int:
     slacks = parse_numbers(args.slacks, "--slacks")
     learned = [None if s.strip() == "off" else parse_numbers(s, "--learned-slacks")[0]
                for s in args.learned_slacks.split(",") if s.strip()]
+    overfly = _counts(args.overfly_samples, "--overfly-samples")
     logging.getLogger("drake").setLevel(logging.WARNING)
 
     specs = ao.split_specs(args.split)
     specs = specs[: args.maps] if args.maps else specs
     write_run_info(args.out, "tune_refine", {"split": args.split, "maps": len(specs), "slacks": slacks,
-                                             "learned_slacks": learned, "quota": args.quota,
+                                             "learned_slacks": learned, "overfly_samples": overfly,
+                                             "quota": args.quota,
                                              "reference": args.reference,
                                              "time_limit_s": args.time_limit})
     maps = {f"{args.split}/{i:03d}": ao.generate_city(family, seed, split=args.split)
@@ -98,6 +107,11 @@ def main(argv: list[str] | None = None) -> int:
             tasks.append(Task("tune_refine", name, f"learned {_label(slack)}", "studies._tasks:solve_task",
                               data=data, budget_s=budget,
                               options=base | {"method": "arm2air", "start": "learned", "refine": refine}))
+        for count in overfly:
+            refine = refine_options_to_dict(ao.RefineOptions(overfly_samples=count, learned_slack=None))
+            tasks.append(Task("tune_refine", name, f"overfly {count}", "studies._tasks:solve_task", data=data,
+                              budget_s=budget, options=base | {"method": "arm2air", "start": args.quality_start,
+                                                               "refine": refine}))
     results = run_tasks(tasks, args.out, **runner_options(args))
     opt = {}
     for r in results:
@@ -124,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     write_csv(args.out / "results.csv", rows, FIELDS)
 
     summary = []
-    for criterion, values in (("quality", slacks), ("learned", learned)):
+    for criterion, values in (("quality", slacks), ("learned", learned), ("overfly", overfly)):
         for slack in values:
             mine = [r for r in rows if r["criterion"] == criterion and r["slack"] == _label(slack)]
             gaps = [float(r["gap_pct"]) for r in mine if r["gap_pct"] != ""]
@@ -139,13 +153,14 @@ def main(argv: list[str] | None = None) -> int:
     print(format_table(summary, [("criterion", "criterion", ""), ("slack", "slack", ""), ("maps", "maps", ""),
                                  ("time_median", "median time s", ".3f"), ("within", "share within 1 %", ".3f"),
                                  ("gap_max", "max gap %", ".3f"), ("topology", "topology searches", "")]))
-    for criterion in ("quality", "learned"):
+    for criterion, option in (("quality", "quality_slack"), ("learned", "learned_slack"),
+                              ("overfly", "overfly_samples")):
         mine = [s for s in summary if s["criterion"] == criterion]
         if not mine:
             continue
         chosen = choose(mine, args.quota)
         reached = chosen["within"] >= args.quota and chosen["gap_max"] <= 3.0
-        print(f"chosen {criterion}_slack = {chosen['slack']}"
+        print(f"chosen {option} = {chosen['slack']}"
               + ("" if reached else f" (no slack reached the quota {args.quota:g} within 3 % everywhere: of "
                                     f"the most accurate)"))
     (args.out / "summary.csv").write_text(
@@ -167,6 +182,18 @@ def choose(rows: list[dict], quota: float) -> dict:
         ok = [s for s in rows if s["within"] == top]
         ok = [s for s in ok if s["gap_max"] == min(t["gap_max"] for t in ok)]
     return min(ok, key=lambda s: (s["topology"], _slack_value(s["slack"])))
+
+
+def _counts(text: str, flag: str) -> list[int]:
+    """Non-negative integers from a comma-separated list ('' for none)."""
+    counts = []
+    for item in (s.strip() for s in text.split(",")):
+        if not item:
+            continue
+        if not item.isdigit():
+            raise SystemExit(f"{flag}: {item!r} is not a non-negative integer")
+        counts.append(int(item))
+    return counts
 
 
 def _slack_value(label: str) -> float:

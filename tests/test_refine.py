@@ -479,3 +479,35 @@ def test_the_repair_is_the_cheapest_sequence_of_meeting_regions():
         assert all(prob.adjacent[a, b] for a, b in zip(repaired[:-1], repaired[1:]))
         assert sum(cost[h, r] for h, r in enumerate(repaired)) <= cheapest + 1e-9
     assert checked >= 20
+
+
+def test_overfly_candidates_fly_at_the_ceiling_displaced_in_growing_steps_to_both_sides():
+    from arm2air_opt._refine import _candidates
+
+    scn = wall_scenario()
+    warm = ao.straight_chain(scn)[1:-1]
+    proposals = ao.Proposals(warm[None], ("warm",))
+    base = [label for label, _ in _candidates(scn, proposals, warm, 0, lambda: None)]
+    got = list(_candidates(scn, proposals, warm, 0, lambda: None, 5))
+    assert [label for label, _ in got[:len(base)]] == base
+    overfly = got[len(base):]
+    assert len(overfly) == 5 and all(label.startswith("overfly ") for label, _ in overfly)
+    ceiling = scn.workspace.z_max - 0.3
+    side = np.array([0.0, 1.0, 0.0])        # the wall map's gateway-target axis is +x
+    mid = scn.relays // 2
+    offsets = []
+    for _, relays in overfly:
+        assert np.allclose(relays[:, 2], ceiling)
+        assert np.allclose(relays[:, 0], warm[:, 0])       # displaced sideways only
+        offsets.append(float((relays[mid] - warm[mid]) @ side))
+    span = float(np.linalg.norm(scn.target - scn.gateway))
+    peak = np.sin(np.pi * (mid + 1) / (scn.relays + 1))
+    assert np.allclose(np.abs(offsets) / (span * peak), [0.0, 0.06, 0.06, 0.12, 0.12])
+    assert offsets[1] * offsets[2] < 0 and offsets[3] * offsets[4] < 0
+
+
+def test_candidate_counts_must_be_non_negative_integers():
+    for name in ("lateral_samples", "overfly_samples", "adjust_rounds"):
+        for bad in (-1, 1.5, True, "3"):
+            with pytest.raises(ao.InputError, match=name):
+                ao.RefineOptions(**{name: bad})

@@ -44,9 +44,10 @@ def test_a_true_estimate_lets_the_optimum_pass_without_a_topology_search(wall_op
     scn, cert = wall_optimum
     start = _Ranked(_far_chain(scn), cert.chain[1:-1], cert.metrics.d_max_m)
     # The prior is the optimum too, so that the movement term does not pull its polish away.
-    # Without the detour bound, which would certify the optimum round this wall by itself.
+    # Without the detour and region-graph bounds, which would each certify the optimum round
+    # this wall by themselves.
     res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
-                   options=ao.RefineOptions(learned_slack=0.01, detour_bound=False))
+                   options=ao.RefineOptions(learned_slack=0.01, detour_bound=False, region_graph_bound=False))
     assert res.feasible, res.message
     assert res.solver["topology_search"] is False and "mi" not in res.solver
     assert res.solver["gate"]["passed_by"] == "learned estimate (uncertified)"
@@ -67,7 +68,7 @@ def test_an_estimate_decides_only_once_every_hypothesis_is_polished(wall_optimum
     scn, cert = wall_optimum
     start = _Ranked(_far_chain(scn), cert.chain[1:-1], 1.5 * cert.metrics.d_max_m)
     res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
-                   options=ao.RefineOptions(learned_slack=0.01, detour_bound=False))
+                   options=ao.RefineOptions(learned_slack=0.01, detour_bound=False, region_graph_bound=False))
     assert res.feasible, res.message
     assert res.solver["gate"]["passed_by"] == "learned estimate (uncertified)"
     assert res.solver["candidates_polished"] + res.solver["candidates_screened_out"] == 2
@@ -80,7 +81,8 @@ def test_an_untrusted_or_too_low_estimate_sends_the_pipeline_to_the_topology_sea
     for estimate, slack in ((cert.metrics.d_max_m, None), (0.8 * cert.metrics.d_max_m, 0.0)):
         start = _Ranked(_far_chain(scn), cert.chain[1:-1], estimate)
         res = ao.solve(scn, warm_start=start, time_limit=60,
-                       options=ao.RefineOptions(learned_slack=slack, detour_bound=False))
+                       options=ao.RefineOptions(learned_slack=slack, detour_bound=False,
+                                                 region_graph_bound=False))
         assert res.feasible, res.message
         assert res.solver["topology_search"] is True
         assert res.solver["gate"]["passed_by"] is None
@@ -99,8 +101,12 @@ def test_the_detour_bound_certifies_the_optimum_round_a_tall_wall(wall_optimum):
     detour = res.solver["bound_m"]["detour"]
     assert detour == pytest.approx(ao.detour_bound(scn, res.solver["bound_m"]["detour"] * 1.2), rel=1e-9)
     assert ao.straight_line_bound(scn) < detour <= cert.metrics.d_max_m
-    assert res.solver["gap_to_certified_bound"] == pytest.approx(res.metrics.d_max_m / detour - 1.0)
-    assert res.solver["certified_capacity_share"] >= 1 - options.quality_slack
+    # Passed at less than the aimed share (adjust_below_share), the chain is held to the region
+    # graph at that share too, which certifies more than the detour bound here.
+    graph = res.solver["bound_m"]["region_graph"]
+    assert detour < graph <= cert.metrics.d_max_m
+    assert res.solver["gap_to_certified_bound"] == pytest.approx(res.metrics.d_max_m / graph - 1.0)
+    assert res.solver["certified_capacity_share"] >= options.adjust_below_share - 1e-9
 
 
 def test_without_a_prior_each_candidate_is_held_near_its_own_start(wall_optimum):

@@ -49,9 +49,10 @@ def test_a_stall_on_the_compact_form_is_settled_by_the_full_one(monkeypatch):
 
 @pytest.fixture(scope="module")
 def certified_val_map():
-    """Validation map 3: the pipeline's chain passes the gate by the relaxation alone."""
+    """Validation map 3: without the region graph (which certifies it first, see
+    test_region_graph_bound), the pipeline's chain passes the gate by the relaxation alone."""
     scn = ao.split_scenarios("val")[3]
-    return scn, ao.solve(scn, time_limit=60)
+    return scn, ao.solve(scn, time_limit=60, options=RefineOptions(region_graph_bound=False))
 
 
 def test_the_pipeline_stops_at_a_relaxation_certificate_that_the_exact_model_confirms(certified_val_map):
@@ -86,7 +87,8 @@ def test_reach_pruning_keeps_every_region_the_chain_uses(certified_val_map):
 
 def test_without_the_relaxation_the_gate_does_not_pass_there(certified_val_map):
     scn, _ = certified_val_map
-    res = ao.solve(scn, time_limit=60, options=RefineOptions(relaxation_bound=False, topology_steps=()))
+    res = ao.solve(scn, time_limit=60, options=RefineOptions(relaxation_bound=False, region_graph_bound=False,
+                                                             topology_steps=()))
     assert res.solver["gate"]["passed_by"] != "relaxation bound (certified for the corridor model)"
     assert res.solver["bound_m"]["relaxation"] is None and res.solver["relaxation_checks"] == []
 

@@ -53,16 +53,21 @@ def test_warmstart_study_writes_its_table_and_resumes(tmp_path):
 
 def test_tune_refine_chooses_a_slack_and_resumes(tmp_path):
     cmd = [sys.executable, "-m", "studies.tune_refine", "--maps", "1", "--slacks", "0,0.05",
-           "--learned-slacks", "off,0.02", "--out", str(tmp_path)]
+           "--learned-slacks", "off,0.02", "--overfly-samples", "0,2", "--out", str(tmp_path)]
     first = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr
     rows = list(csv.DictReader((tmp_path / "results.csv").open()))
     assert {(r["criterion"], r["slack"]) for r in rows} == {("quality", "0"), ("quality", "0.05"),
-                                                             ("learned", "off"), ("learned", "0.02")}
+                                                             ("learned", "off"), ("learned", "0.02"),
+                                                             ("overfly", "0"), ("overfly", "2")}
     assert all(r["feasible"] == "True" for r in rows)
-    assert "chosen quality_slack = " in first.stdout and "chosen learned_slack = " in first.stdout
+    for option in ("quality_slack", "learned_slack", "overfly_samples"):
+        assert f"chosen {option} = " in first.stdout
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0 and len(list(csv.DictReader((tmp_path / "results.csv").open()))) == 4
+    assert again.returncode == 0 and len(list(csv.DictReader((tmp_path / "results.csv").open()))) == 6
+    bad = subprocess.run(cmd[:-2] + ["--overfly-samples", "2,x", "--out", str(tmp_path / "bad")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "--overfly-samples" in bad.stderr and "'x'" in bad.stderr
 
 
 def test_tune_rank_prints_each_order_and_adopts_a_weight(tmp_path):

@@ -1,0 +1,114 @@
+"""The region-graph certificate: sound (never certified at the exact optimum of the corridor
+model, on hand-made and drawn cities, boxes and polytopes), tighter than the convex relaxation
+where the relaxation blends regions, and the quality gate's use of it."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import arm2air_opt as ao
+from arm2air_opt import RefineOptions, build_corridor_problem, region_graph_bound, relaxation_bound, solve_corridor_problem
+from conftest import corner_cut_corridors, detour_chain, wall_scenario
+
+
+def _optimum(problem) -> float:
+    sol = solve_corridor_problem(problem, "scip", time_limit=60)
+    assert sol.status is ao.Status.OPTIMAL
+    return float(sol.objective)
+
+
+@pytest.fixture(scope="module")
+def wall_problems():
+    scn = wall_scenario()
+    boxes = ao.free_space_corridors(scn)
+    return {name: build_corridor_problem(scn, corridors)
+            for name, corridors in (("boxes", boxes), ("polytopes", corner_cut_corridors(boxes)))}
+
+
+@pytest.mark.parametrize("regions", ["boxes", "polytopes"])
+def test_certified_just_below_the_exact_optimum_and_never_at_it(wall_problems, regions):
+    problem = wall_problems[regions]
+    optimum = _optimum(problem)
+    for factor in (1.0, 1.0 + 1e-6, 1.1):
+        check = region_graph_bound(problem, factor * optimum)
+        assert not check.certified and check.emptied_hop is None
+    # within 0.1 % of the optimum, where the convex relaxation cannot tell even 5 % below it
+    check = region_graph_bound(problem, 0.999 * optimum)
+    assert check.certified and 0 <= check.emptied_hop < problem.n_hops
+    assert not relaxation_bound(problem, 0.95 * optimum).certified
+
+
+def test_a_verified_chain_is_never_certified_away():
+    scn = wall_scenario()
+    problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
+    d = float(np.linalg.norm(np.diff(detour_chain(scn), axis=0), axis=1).max())
+    assert not region_graph_bound(problem, d).certified
+
+
+def test_certified_thresholds_are_those_below_one_cut(wall_problems):
+    problem = wall_problems["boxes"]
+    optimum = _optimum(problem)
+    factors = np.linspace(0.5, 1.2, 29)
+    certified = [region_graph_bound(problem, f * optimum).certified for f in factors]
+    # monotone: once a threshold is not certified, no larger one is
+    assert certified == sorted(certified, reverse=True)
+    assert certified[0] and not certified[-1]
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.floats(20.0, 60.0), st.floats(15.0, 65.0), st.floats(4.0, 16.0),
+                          st.floats(4.0, 16.0), st.floats(6.0, 20.0)), min_size=1, max_size=3),
+       st.integers(4, 8))
+def test_never_above_the_exact_optimum_on_drawn_cities(blocks, relays):
+    buildings = tuple(ao.Building.box([x, y, 0.0], [x + w, y + l, h], f"b{k}")
+                      for k, (x, y, w, l, h) in enumerate(blocks))
+    scn = wall_scenario(relays=relays, buildings=buildings)
+    problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
+    if problem.empty_hops():
+        return
+    sol = solve_corridor_problem(problem, "scip", time_limit=60)
+    if sol.status is ao.Status.INFEASIBLE:
+        return          # no chain within r_max: no optimum to hold the bound to
+    assert sol.status is ao.Status.OPTIMAL
+    assert not region_graph_bound(problem, float(sol.objective) * (1 + 1e-6)).certified
+
+
+def test_a_hop_without_regions_is_certified_at_once(wall_problems):
+    problem = wall_problems["boxes"]
+    allowed = problem.allowed.copy()
+    allowed[3] = False
+    check = region_graph_bound(problem.with_allowed(allowed, "hop 3 emptied"), 1e3)
+    assert check.certified and check.emptied_hop == 3
+
+
+def test_the_threshold_the_sweeps_and_the_option_are_checked(wall_problems):
+    problem = wall_problems["boxes"]
+    for bad in (0.0, -1.0, float("nan"), True, "9"):
+        with pytest.raises(ao.InputError, match="threshold_m"):
+            region_graph_bound(problem, bad)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ao.InputError, match="sweeps"):
+            region_graph_bound(problem, 10.0, sweeps=bad)
+    with pytest.raises(ao.InputError, match="region_graph_bound"):
+        RefineOptions(region_graph_bound=1)
+
+
+def test_the_pipeline_stops_at_a_region_graph_certificate_that_the_exact_model_confirms():
+    """Validation map 3: the pipeline's chain passes the gate by the region graph, which the
+    relaxation could only do at the gate's looser threshold."""
+    scn = ao.split_scenarios("val")[3]
+    res = ao.solve(scn, time_limit=60)
+    assert res.feasible and res.solver["gate"]["passed_by"] == "region-graph bound (certified for the corridor model)"
+    assert res.solver["topology_search"] is False and res.solver["relaxation_checks"] == []
+    threshold = res.solver["bound_m"]["region_graph"]
+    d = res.metrics.d_max_m
+    capacity = scn.channel.capacity_bps
+    assert threshold < d and capacity(d) >= (1 - RefineOptions().quality_slack) * capacity(threshold) * (1 - 1e-9)
+    assert res.solver["certified_capacity_share"] >= 1 - RefineOptions().quality_slack - 1e-9
+    assert any(c["certified"] and c["threshold_m"] == threshold for c in res.solver["region_graph_checks"])
+    # exact on the model: no chain with every hop at most the threshold
+    problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
+    sol = solve_corridor_problem(ao.reach_pruned(problem, threshold), "highs", time_limit=60,
+                                 options={"cutoff": threshold})
+    assert sol.status is ao.Status.INFEASIBLE
