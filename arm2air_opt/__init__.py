@@ -36,7 +36,7 @@ from ._refine import proposal_order, solve
 from ._warmstart import (COLD_LOAD_ALLOWANCE_S, ENTRY_POINT_GROUP, ChainStart, CoarseChainStart, Proposals,
                          StraightLineStart, WarmStart, default_warm_start, default_warm_start_loaded)
 from ._detour_bound import detour_bound
-from ._region_graph_bound import RegionGraphBound, region_graph_bound
+from ._region_graph_bound import RegionGraphBound, RegionGraphChecks, region_graph_bound
 from ._relaxation_bound import RelaxationBound, reach_pruned, relaxation_bound
 from ._metrics import (LENGTH_TOL_M, RATE_RTOL, Metrics, MetricsBatch, as_chain, blocked_hops, evaluate, evaluate_many,
                        straight_chain, straight_line_bound)
@@ -73,7 +73,7 @@ __all__ = [
     "BACKENDS", "EXACT_BACKENDS", "ConicMIP", "CorridorProblem", "CorridorSolution", "build_corridor_problem",
     "infer_assignment", "nearest_assignment", "hop_assignment", "geometric_order", "repair_violation_m",
     "solve_corridor_problem", "to_conic_mip", "AssignmentBound", "assignment_bound", "RelaxationBound",
-    "reach_pruned", "relaxation_bound", "RegionGraphBound", "region_graph_bound",
+    "reach_pruned", "relaxation_bound", "RegionGraphBound", "RegionGraphChecks", "region_graph_bound",
     # refinement NLP, warm starts and solve()
     "NLPSolution", "NLPWeights", "RefineOptions", "RefinementNLP", "refinement_nlp", "proposal_order", "solve",
     # the method registry and the context every method works with

@@ -75,6 +75,11 @@ class RefineOptions:
     # And the region-graph bound (``_region_graph_bound``, certified for the corridor model; 1-5
     # ms, tried for every candidate that is the best so far).
     region_graph_bound: bool = True
+    # Its sweeps at most (it stops earlier once a sweep leaves the boxes as they were): on the
+    # 39 test maps 2, 4, 8 and 16 sweeps reached 0.978, 0.984, 0.986 and 0.987 of the
+    # optimum's longest hop on the loosest map, and a check that certifies nothing took 5.8,
+    # 9.4, 10.9 and 11.1 ms (median).
+    region_graph_sweeps: int = 8
     # And the corridor model's convex relaxation (``_relaxation_bound``, certified; 5-20 ms,
     # tried once every proposal is polished and after each topology step that gains, before the
     # learned estimate is trusted).
@@ -114,10 +119,10 @@ class RefineOptions:
                 raise InputError(name, getattr(self, name), "must be True or False")
         if not isinstance(self.weights, NLPWeights):
             raise InputError("weights", self.weights, "must be an NLPWeights")
-        for name in ("lateral_samples", "overfly_samples", "adjust_rounds"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-                raise InputError(name, value, "must be a non-negative integer")
+        for name in ("lateral_samples", "overfly_samples", "adjust_rounds", "region_graph_sweeps"):
+            value, least = getattr(self, name), 1 if name == "region_graph_sweeps" else 0
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+                raise InputError(name, value, f"must be an integer of at least {least}")
         for name in ("rank_violation_weight", "rank_bound_weight", "rank_surprise_weight"):
             if getattr(self, name) is None and name == "rank_violation_weight":
                 continue

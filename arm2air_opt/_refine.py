@@ -54,7 +54,7 @@ from ._errors import DeadlineExceeded, InputError, within
 from ._methods import get_method, register_method
 from ._isolate import prestart
 from ._mi_backends import BACKENDS, CUTOFF_BACKENDS, EXACT_BACKENDS
-from ._region_graph_bound import RegionGraphBound, region_graph_bound
+from ._region_graph_bound import RegionGraphBound, RegionGraphChecks
 from ._relaxation_bound import RelaxationBound, reach_pruned, relaxation_bound
 from ._result import Result, Status
 from ._scenario import Scenario
@@ -69,6 +69,10 @@ _MIN_GAIN = 0.005          # a topology step that shortens the longest hop by le
 # roofs just below it) and are displaced sideways in steps of this share of the span.
 _OVERFLY_BELOW_CEILING_M = 0.3
 _OVERFLY_STEP = 0.06
+# A quick region-graph check (for each chain that is the best so far) sweeps this often; a
+# deep one (once every proposal is polished, and before a topology search) as often as
+# ``RefineOptions.region_graph_sweeps`` allows, going on from the quick one.
+_QUICK_SWEEPS = 2
 # Share of micp's time limit kept for the polish of the backend's solution (at most 1 s). On the
 # 10-relay reproducer at a 4 s limit the SCIP child ran about 0.2 s past its own limit and the
 # NLP's build and polish took 0.14 s: a 5 % reserve still ended in "ran out during the NLP".
@@ -184,7 +188,7 @@ class _Gate:
     """When a chain is good enough to skip the topology search: its bottleneck capacity within
     ``slack`` of the capacity at a certified lower bound on the optimum's longest hop (the
     straight-line bound, then the detour bound, computed once when first needed, then the
-    region-graph bound, at most twice per longest hop (``_check_region_graph``), then the
+    region-graph bound, once per longest hop (and ``firm_up`` before the adjustment), then the
     corridor model's convex relaxation, once per longest hop, when the caller allows the costly
     checks), or within ``learned_slack`` of the capacity at the warm start's estimate of the
     optimum (learned, uncertified; ``None``: never trusted; the caller says when it may decide).
@@ -195,7 +199,8 @@ class _Gate:
     def __init__(self, scenario: Scenario, estimate_m: float | None, slack: float, learned_slack: float | None,
                  detour: Callable[[float], float] | None,
                  relaxation: Callable[[float], RelaxationBound] | None = None,
-                 region_graph: Callable[[float], RegionGraphBound] | None = None, aim_share: float = 0.0):
+                 region_graph: Callable[[float, int], RegionGraphBound] | None = None,
+                 graph_sweeps: tuple[int, int] = (_QUICK_SWEEPS, _QUICK_SWEEPS)):
         self.straight_line_m = straight_line_bound(scenario)
         self.estimate_m = estimate_m
         self.slack = slack
@@ -203,9 +208,9 @@ class _Gate:
         self._channel = scenario.channel
         self._detour = detour           # reference longest hop -> bound; None: not used
         self.detour_m: float | None = None
-        self._region_graph = region_graph   # threshold -> RegionGraphBound; None: not used
+        self._region_graph = region_graph   # (threshold, sweeps) -> RegionGraphBound; None: not used
         self._graph_checks: dict[float, RegionGraphBound] = {}  # by threshold
-        self.aim_share = aim_share
+        self._graph_sweeps = graph_sweeps   # (a quick check, a deep one)
         self._relaxation = relaxation   # threshold -> RelaxationBound; None: not used
         self._relaxed: dict[float, RelaxationBound] = {}    # by the longest hop it was asked for
         self.decided: str | None = None                     # the bound of the last pass
@@ -249,59 +254,55 @@ class _Gate:
         exact = self._channel.range_for_rate_m(float(self._channel.capacity_bps(d)) / (1 - slack))
         return min(d, exact * (1 + 1e-9))       # a hair above, so that d passes at T despite rounding
 
-    def _check_region_graph(self, d: float, *, aim_only: bool = False) -> None:
-        """The region-graph bound for a chain with longest hop ``d``: first at the threshold that
-        would put it at the ``aim_share`` of the optimum (so that the record can say so, and a
-        chain held that close is not adjusted again), then (unless ``aim_only``) at the one that
-        lets it pass."""
+    def _check_region_graph(self, d: float, slack: float, deep: bool) -> None:
+        """The region-graph bound at the threshold that would hold a chain with longest hop ``d``
+        within ``slack`` of the optimum's capacity (a quick check, few sweeps, or a deep one:
+        a quick check that missed goes on), unless what is known settles it already."""
         if self._region_graph is None:
             return
-        slacks = [] if aim_only else [self.slack]
-        if self.aim_share > 1 - self.slack:
-            slacks.insert(0, 1 - self.aim_share)
-        for slack in slacks:
-            threshold = self._threshold(d, slack)
-            if self.region_graph_m is not None and threshold <= self.region_graph_m:
-                return              # certified already
-            # Not certified at T0: not at any T >= T0 either (its boxes only grow with T).
-            if any(not c.certified and threshold >= c.threshold_m for c in self._graph_checks.values()):
-                continue
-            check = self._graph_checks[threshold] = self._region_graph(threshold)
-            if check.certified:
-                return
+        sweeps = self._graph_sweeps[1 if deep else 0]
+        threshold = self._threshold(d, slack)
+        if self.region_graph_m is not None and threshold <= self.region_graph_m:
+            return              # certified already
+        # Not certified at T0 after as many sweeps (or settled): not at any T >= T0 either (its
+        # boxes only grow with T), nor, as good as surely, at one a hair below.
+        if any(not c.certified and (c.settled or c.sweeps >= sweeps) and threshold >= c.threshold_m * (1 - 1e-4)
+               for c in self._graph_checks.values()):
+            return
+        self._graph_checks[threshold] = self._region_graph(threshold, sweeps)
 
-    def passed_by(self, cand: Candidate | None, *, learned: bool = True, costly: bool = True) -> str | None:
+    def firm_up(self, cand: Candidate | None, share: float) -> None:
+        """Before the endpoint adjustment is decided for a chain that passed: where its certified
+        share is below ``share``, whether the region graph holds it that close (a few ms, where
+        the adjustment costs a polish)."""
+        if cand is not None and cand.feasible and self.certified_share(cand) < share:
+            self._check_region_graph(cand.metrics.d_max_m, 1 - share, deep=False)
+
+    def passed_by(self, cand: Candidate | None, *, learned: bool = True, costly: bool = True,
+                  deep: bool | None = None) -> str | None:
         """Which bound lets ``cand`` skip the topology search (None: none). ``learned``:
         whether the estimate may decide yet; ``costly``: whether the relaxation may be solved
-        (5-20 ms) for a longest hop not yet checked. The last pass is remembered
+        (5-20 ms) for a longest hop not yet checked; ``deep`` (default: ``costly``): whether the
+        region graph sweeps to the end, rather than a quick check. The last pass is remembered
         (``decided``): the final endpoint adjustment may trade a hair of longest hop for a
         better objective, and the record then still says what stopped the search."""
-        label = self._passing(cand, learned, costly)
+        label = self._passing(cand, learned, costly, costly if deep is None else deep)
         if label is not None:
             self.decided = label
         return label
 
-    def _passing(self, cand: Candidate | None, learned: bool, costly: bool) -> str | None:
+    def _passing(self, cand: Candidate | None, learned: bool, costly: bool, deep: bool) -> str | None:
         if cand is None or not cand.feasible:
             return None
         d = cand.metrics.d_max_m
         if self._within(d, self.straight_line_m, self.slack):
-            label = "straight-line bound (certified)"
-        else:
-            if self._detour is not None and self.detour_m is None:
-                # valid for the optimum because d is a verified chain's longest hop
-                self.detour_m = self._detour(d)
-            if self.detour_m is not None and self._within(d, self.detour_m, self.slack):
-                label = "detour bound (certified)"
-            else:
-                label = None
-        if label is not None:
-            # a pass below the aimed share: the region graph may show it closer (a millisecond
-            # or two, against the endpoint adjustment's polish)
-            if not self._within(d, self.certified_m, 1 - self.aim_share):
-                self._check_region_graph(d, aim_only=True)
-            return label
-        self._check_region_graph(d)
+            return "straight-line bound (certified)"
+        if self._detour is not None and self.detour_m is None:
+            # valid for the optimum because d is a verified chain's longest hop
+            self.detour_m = self._detour(d)
+        if self.detour_m is not None and self._within(d, self.detour_m, self.slack):
+            return "detour bound (certified)"
+        self._check_region_graph(d, self.slack, deep)
         if self.region_graph_m is not None and self._within(d, self.region_graph_m, self.slack):
             return "region-graph bound (certified for the corridor model)"
         if self.relaxation_m is not None and self._within(d, self.relaxation_m, self.slack):
@@ -366,13 +367,16 @@ def arm2air(ctx: SolveContext) -> Result:
         with ctx.timed("relaxation_bound"):
             return relaxation_bound(ctx.problem, threshold_m)
 
-    def region_graph(threshold_m: float) -> RegionGraphBound:
+    graph_checks = RegionGraphChecks(ctx.problem)
+
+    def region_graph(threshold_m: float, sweeps: int) -> RegionGraphBound:
         with ctx.timed("region_graph_bound"):
-            return region_graph_bound(ctx.problem, threshold_m)
+            return graph_checks.check(threshold_m, sweeps=sweeps)
 
     gate = _Gate(ctx.scenario, proposals.longest_hop_estimate_m, opts.quality_slack, opts.learned_slack,
                  detour if opts.detour_bound else None, relaxation if opts.relaxation_bound else None,
-                 region_graph if opts.region_graph_bound else None, opts.adjust_below_share)
+                 region_graph if opts.region_graph_bound else None,
+                 (min(_QUICK_SWEEPS, opts.region_graph_sweeps), opts.region_graph_sweeps))
     best = None
     tried = repaired = 0
     routed: list = []
@@ -421,7 +425,7 @@ def arm2air(ctx: SolveContext) -> Result:
     # missed for, it passed on none of the 3 validation maps where that happened (20-130 ms
     # each); after a topology step that gains it may pass (5 of the 9 maps searched there).
     # It is solved here only where no hypothesis gave a feasible chain to solve it for.
-    if not gate.passed_by(best, costly=not gate.relaxation_tried) and not ctx.out_of_time("candidates"):
+    if not gate.passed_by(best, costly=not gate.relaxation_tried, deep=True) and not ctx.out_of_time("candidates"):
         ctx.solver["topology_search"] = True
         # Near the best chain (else the warm start) and the caller's prior, if any. Not the
         # warm start besides: it is one of the candidates the best chain already stands for
@@ -460,6 +464,8 @@ def arm2air(ctx: SolveContext) -> Result:
             best = better(best, found)
             if gate.passed_by(best) or not gained:
                 break           # good enough, or the neighbourhood holds nothing better
+    if not ctx.solver["topology_search"]:
+        gate.firm_up(best, opts.adjust_below_share)
     if ctx.solver["topology_search"] or gate.certified_share(best) < opts.adjust_below_share:
         best = _adjust(ctx, best, screen)
     if best is not None:

@@ -14,16 +14,20 @@ shrinks them by propagation, each step exact for boxes:
   hop's end is first cut to within T of each meet, and the union taken after);
 - a box that becomes empty drops its region from its hop.
 
-The sweeps run from the gateway to the target and back. If some hop is left with no region,
-no chain has all hops of at most T, so the corridor model's optimum is above T. Every step
-only drops points that no such chain uses, so this holds for every box region; a polytope
-region (Iris) enters as its bounding box, which keeps the bound valid and makes it looser.
+The sweeps run from the gateway to the target and back, until a hop is left with no region,
+the boxes settle (a sweep that changes nothing) or the sweeps allowed are done. If some hop is
+left with no region, no chain has all hops of at most T, so the corridor model's optimum is
+above T. Every step only drops points that no such chain uses, so this holds for every box
+region; a polytope region (Iris) enters as its bounding box, which keeps the bound valid and
+makes it looser.
 
 Unlike the convex relaxation (``_relaxation_bound``), whose relay may stand in a blend of
 regions, each box here belongs to one region, and a topology must be connected region by
-region: on the 39 test maps the bound at one forward-backward sweep reached 0.994-1.0 of the
-certified optimum's longest hop on all but two (0.960 and 0.993), where the relaxation
-reached 0.81-1.0; a check takes a few milliseconds (one numpy step per hop and direction over
+region. On the 39 test maps, the largest certified threshold (bisection, 8 sweeps) was
+0.986 of the certified optimum's longest hop on the loosest map, 0.996 on the next and 0.9995
+the median; the relaxation's, at its reach pruning, 0.891, 0.997 the median, above the region
+graph's on 7 maps (by 0.001-0.003, the resolution of its bisection being 0.001). A check that certifies took 1.6 ms (median), one that
+does not 5.8 ms with 2 sweeps and 10.9 ms with 8 (numpy, one step per hop and direction over
 the overlapping pairs of allowed regions). Separation between relays, which the model leaves to
 the NLP, is not used: a bound without it is still a bound.
 """
@@ -38,34 +42,56 @@ from ._corridor_model import CorridorProblem
 from ._errors import InputError
 from ._relaxation_bound import _checked_threshold
 
-__all__ = ["RegionGraphBound", "region_graph_bound"]
+__all__ = ["RegionGraphBound", "RegionGraphChecks", "region_graph_bound"]
 
 # Every comparison leans towards "a chain may exist" by this much (metres, and a share of T),
 # so that rounding never certifies a threshold that a chain meets within the model's
 # tolerances (the backends meet constraints to about 1e-6 m).
 _TOL_M = 1e-6
 _TOL_SHARE = 1e-9
-_SWEEPS = 2
+_SWEEPS = 8
+# The boxes have settled once a sweep shrinks their summed edge lengths by no more than this.
+_SETTLED_M = 1e-3
 
 
 @dataclass(frozen=True)
 class RegionGraphBound:
     """``certified``: no chain of the corridor model has a longest hop of at most
-    ``threshold_m``; ``emptied_hop``: the hop left without a region (None where not certified)."""
+    ``threshold_m``; ``emptied_hop``: the hop left without a region (None where not certified);
+    ``sweeps``: the sweeps run; ``settled``: the boxes reached their fixed point, so that no
+    further sweep could certify (always so where certified)."""
 
     threshold_m: float
     certified: bool
     emptied_hop: int | None = None
+    sweeps: int = 0
+    settled: bool = True
 
 
 def region_graph_bound(problem: CorridorProblem, threshold_m: float, *, sweeps: int = _SWEEPS) -> RegionGraphBound:
     """Whether the corridor model's optimum is provably above ``threshold_m`` (see the module
-    docstring); ``sweeps`` forward-backward sweeps (each a few milliseconds)."""
-    threshold_m = _checked_threshold(threshold_m)
-    if isinstance(sweeps, bool) or not isinstance(sweeps, (int, np.integer)) or sweeps < 1:
-        raise InputError("sweeps", sweeps, "must be a positive integer")
-    emptied = _Propagation(problem, threshold_m).run(int(sweeps))
-    return RegionGraphBound(threshold_m, emptied is not None, emptied)
+    docstring), by at most ``sweeps`` forward-backward sweeps (each a few milliseconds)."""
+    return RegionGraphChecks(problem).check(threshold_m, sweeps=sweeps)
+
+
+class RegionGraphChecks:
+    """The region-graph checks of one corridor problem: a threshold asked for again with more
+    sweeps goes on where its propagation stopped, so that a quick check can be deepened later
+    at the cost of the sweeps it lacked."""
+
+    def __init__(self, problem: CorridorProblem):
+        self.problem = problem
+        self._runs: dict[float, _Propagation] = {}
+
+    def check(self, threshold_m: float, *, sweeps: int = _SWEEPS) -> RegionGraphBound:
+        threshold_m = _checked_threshold(threshold_m)
+        if isinstance(sweeps, bool) or not isinstance(sweeps, (int, np.integer)) or sweeps < 1:
+            raise InputError("sweeps", sweeps, "must be a positive integer")
+        run = self._runs.get(threshold_m)
+        if run is None:
+            run = self._runs[threshold_m] = _Propagation(self.problem, threshold_m)
+        run.run(int(sweeps))
+        return RegionGraphBound(threshold_m, run.emptied is not None, run.emptied, run.sweeps, run.settled)
 
 
 def _near_part(lo, hi, near_lo, near_hi, radius):
@@ -115,6 +141,10 @@ class _Propagation:
             self.regions.append(regions[keep])
             self.start.append((start[0][keep], start[1][keep]))
             self.end.append((end[0][keep], end[1][keep]))
+        self.emptied = next((h for h in range(H) if len(self.regions[h]) == 0), None)
+        self.settled = self.emptied is not None
+        self.sweeps = 0
+        self._last_extent = self._extent()
 
     @staticmethod
     def _within_reach(lo, hi, g, from_gateway, t, from_target):
@@ -122,22 +152,34 @@ class _Propagation:
         lo, hi, ok_t = _near_part(lo, hi, t[None], t[None], from_target)
         return lo, hi, ok & ok_t
 
-    def run(self, sweeps: int) -> int | None:
-        """The first hop left without a region, or None if every hop keeps one."""
+    def run(self, sweeps: int) -> None:
+        """Sweep until ``sweeps`` sweeps are done in all, a hop is left without a region
+        (``emptied``) or the boxes settle (``settled``)."""
         H = len(self.regions)
-        for h in range(H):
-            if len(self.regions[h]) == 0:
-                return h
-        for _ in range(sweeps):
-            self._along(0, forward=True)
-            for h in range(H - 1):
-                if (emptied := self._relay(h, forward=True)) is not None:
-                    return emptied
-            self._along(H - 1, forward=False)
-            for h in range(H - 2, -1, -1):
-                if (emptied := self._relay(h, forward=False)) is not None:
-                    return emptied
+        while self.emptied is None and not self.settled and self.sweeps < sweeps:
+            self.emptied = self._sweep(H)
+            self.sweeps += 1
+            # A sweep that left the boxes as they were has reached the fixed point: no later
+            # sweep can empty a hop.
+            before, self._last_extent = self._last_extent, self._extent()
+            self.settled = self.emptied is not None or before - self._last_extent <= _SETTLED_M
+
+    def _sweep(self, H: int) -> int | None:
+        """One sweep from the gateway to the target and back: the first hop left without a
+        region, or None."""
+        self._along(0, forward=True)
+        for h in range(H - 1):
+            if (emptied := self._relay(h, forward=True)) is not None:
+                return emptied
+        self._along(H - 1, forward=False)
+        for h in range(H - 2, -1, -1):
+            if (emptied := self._relay(h, forward=False)) is not None:
+                return emptied
         return None
+
+    def _extent(self) -> float:
+        """The summed edge lengths of every box (metres): it only falls, sweep by sweep."""
+        return float(sum((hi - lo).sum() for boxes in (self.start, self.end) for lo, hi in boxes))
 
     def _along(self, h: int, forward: bool) -> None:
         """Hop h's end cut to within T of its start (forward), or its start to within T of its end."""

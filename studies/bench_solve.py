@@ -9,7 +9,7 @@ city named, imported fresh so that nothing about it is cached) is solved by ``ar
 per split and overall: median and 90th-percentile ``arm2air`` time, the speed-up over
 ``micp``, the share of maps within 99 % and 97 % of the certified bottleneck (where micp
 proved its optimum), the share where the topology search ran, which bound let the quality
-gate pass (the straight-line or the detour bound, certified; the learned estimate, uncertified; none) and
+gate pass (the straight-line, detour, region-graph or relaxation bound, certified; the learned estimate, uncertified; none) and
 which candidates won.
 """
 

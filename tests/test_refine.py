@@ -507,7 +507,9 @@ def test_overfly_candidates_fly_at_the_ceiling_displaced_in_growing_steps_to_bot
 
 
 def test_candidate_counts_must_be_non_negative_integers():
-    for name in ("lateral_samples", "overfly_samples", "adjust_rounds"):
+    for name in ("lateral_samples", "overfly_samples", "adjust_rounds", "region_graph_sweeps"):
         for bad in (-1, 1.5, True, "3"):
             with pytest.raises(ao.InputError, match=name):
                 ao.RefineOptions(**{name: bad})
+    with pytest.raises(ao.InputError, match="region_graph_sweeps"):
+        ao.RefineOptions(region_graph_sweeps=0)

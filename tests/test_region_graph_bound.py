@@ -8,7 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import arm2air_opt as ao
-from arm2air_opt import RefineOptions, build_corridor_problem, region_graph_bound, relaxation_bound, solve_corridor_problem
+from arm2air_opt import (RefineOptions, RegionGraphChecks, build_corridor_problem, region_graph_bound, relaxation_bound,
+                         solve_corridor_problem)
 from conftest import corner_cut_corridors, detour_chain, wall_scenario
 
 
@@ -74,6 +75,22 @@ def test_never_above_the_exact_optimum_on_drawn_cities(blocks, relays):
     assert not region_graph_bound(problem, float(sol.objective) * (1 + 1e-6)).certified
 
 
+def test_a_quick_check_deepened_is_the_deep_check(wall_problems):
+    problem = wall_problems["boxes"]
+    optimum = _optimum(problem)
+    for factor in (0.9, 0.99, 0.999, 1.0):
+        deep = region_graph_bound(problem, factor * optimum, sweeps=8)
+        checks = RegionGraphChecks(problem)
+        quick = checks.check(factor * optimum, sweeps=1)
+        again = checks.check(factor * optimum, sweeps=8)
+        assert (again.certified, again.emptied_hop, again.sweeps) == (deep.certified, deep.emptied_hop, deep.sweeps)
+        assert quick.sweeps <= 1 and quick.certified <= again.certified
+        # a propagation stops once its boxes settle: more sweeps change nothing
+        assert again.settled or again.sweeps == 8
+        if again.settled:
+            assert checks.check(factor * optimum, sweeps=16) == again
+
+
 def test_a_hop_without_regions_is_certified_at_once(wall_problems):
     problem = wall_problems["boxes"]
     allowed = problem.allowed.copy()
@@ -112,3 +129,41 @@ def test_the_pipeline_stops_at_a_region_graph_certificate_that_the_exact_model_c
     sol = solve_corridor_problem(ao.reach_pruned(problem, threshold), "highs", time_limit=60,
                                  options={"cutoff": threshold})
     assert sol.status is ao.Status.INFEASIBLE
+
+
+def _cand(d):
+    from types import SimpleNamespace
+    return SimpleNamespace(feasible=True, metrics=SimpleNamespace(d_max_m=d))
+
+
+def test_the_gate_checks_quickly_then_deeply_and_never_again_what_it_knows():
+    from arm2air_opt._refine import _Gate
+
+    calls = []
+
+    def fake(threshold, sweeps):         # the corridor optimum is 11 m; only 8 sweeps show it
+        calls.append((threshold, sweeps))
+        certified = threshold < 11.0 and sweeps >= 8
+        return ao.RegionGraphBound(threshold, certified, 0 if certified else None, sweeps, certified)
+
+    scn = wall_scenario()
+    gate = _Gate(scn, None, 0.015, None, None, None, fake, (2, 8))
+    label = "region-graph bound (certified for the corridor model)"
+    assert gate.passed_by(_cand(11.05), costly=False) is None and [s for _, s in calls] == [2]
+    assert gate.passed_by(_cand(11.05), costly=False) is None and len(calls) == 1     # known
+    assert gate.passed_by(_cand(11.05)) == label and [s for _, s in calls] == [2, 8]   # deepened
+    threshold = calls[-1][0]
+    assert threshold < 11.05 and gate.region_graph_m == threshold
+    assert gate.passed_by(_cand(11.0)) == label and len(calls) == 2       # shorter: on that bound
+    # a longer chain needs a threshold above the optimum: a deep check misses, and then neither a
+    # quick nor a deep one is asked for it or any longer chain
+    assert gate.passed_by(_cand(11.5)) is None and calls[-1][1] == 8 and len(calls) == 3
+    assert gate.passed_by(_cand(11.5), costly=False) is None and gate.passed_by(_cand(11.6)) is None
+    assert len(calls) == 3
+    # firm_up asks, quickly, whether a chain that passed is within the aimed share: not for one
+    # the bound already holds that close
+    gate.firm_up(_cand(11.0), 0.99)
+    assert len(calls) == 3 and gate.certified_share(_cand(11.0)) >= 0.99
+    assert gate.certified_share(_cand(11.05)) < 0.99
+    gate.firm_up(_cand(11.05), 0.99)
+    assert len(calls) == 4 and calls[-1][1] == 2 and 11.05 > calls[-1][0] > threshold
