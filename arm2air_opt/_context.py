@@ -38,18 +38,21 @@ __all__ = ["Candidate", "RefineOptions", "SolveContext", "better"]
 
 @dataclass(frozen=True)
 class RefineOptions:
-    """Settings of the pipeline. ``quality_slack``, ``learned_slack`` and ``topology_steps``
-    were selected on the validation split; the others were set while developing and not tuned
-    on a split."""
+    """Settings of the pipeline. ``quality_slack``, ``learned_slack``, ``overfly_samples``,
+    ``topology_steps`` and the rank weights were selected on the validation split; the others
+    were set while developing and not tuned on a split."""
 
     corridor_method: str = "auto"          # "boxes", "iris" or "auto"
     weights: NLPWeights = field(default_factory=NLPWeights)
     lateral_samples: int = 4               # geometrically diverse candidates
     # And chains at the corridor's ceiling, over the roofs below it (``_refine._candidates``).
+    # Selected on the validation split by `python -m studies.tune_refine`: 0, 1, 3, 5 and 7 of
+    # them gave 8, 8, 6, 5 and 5 topology searches, each 29/30 within 1 %.
     overfly_samples: int = 5
     # The topology search is skipped when the bottleneck capacity is at least (1 - slack) times
     # the capacity at a certified lower bound on the longest hop (so at least that share of the
-    # optimum's); selected on the validation split by `python -m studies.tune_refine`.
+    # optimum's); selected on the validation split by `python -m studies.tune_refine`: 0.01 kept
+    # 30/30 within 1 % with 6 searches, 0.015 29/30 with 5, 0.02 28/30 (below the quota).
     quality_slack: float = 0.015
     # Or at least (1 - learned_slack) times the capacity at the warm start's estimate of the
     # optimum's longest hop (uncertified; None: never trust an estimate), once every hypothesis

@@ -9,13 +9,13 @@ number of overfly candidates besides:
 
 - ``RefineOptions.quality_slack``: the topology search is skipped when the bottleneck is
   within that fraction of the capacity at a certified lower bound on the longest hop (the
-  straight-line or the detour bound). Tuned with ``arm2air`` from the shipped learned start
+  straight-line, detour, region-graph or relaxation bound). Tuned with ``arm2air`` from the shipped learned start
   with its estimate not trusted (``--quality-start coarse``: from the coarse grid chain),
   every slack of ``--slacks``.
 - ``RefineOptions.learned_slack``: or within that fraction of the capacity at the learned
-  start's estimate of the optimum (uncertified). Tuned with ``arm2air`` from the shipped learned start, every
-  slack of ``--learned-slacks`` (``off``: the estimate not trusted), ``quality_slack`` at
-  its default.
+  start's estimate of the optimum (uncertified). Tuned with ``arm2air`` from the shipped
+  learned start, every slack of ``--learned-slacks`` (``off``: the estimate not trusted),
+  ``quality_slack`` at its default.
 - ``RefineOptions.overfly_samples``: how many chains at the corridor's ceiling are tried
   after the other candidates. Tuned like ``quality_slack`` (the estimate not trusted), every
   count of ``--overfly-samples``, the slack at its default.
