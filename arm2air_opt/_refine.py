@@ -332,7 +332,8 @@ class _Gate:
         # the bottleneck is at least this share of the optimum's (certified)
         solver["certified_capacity_share"] = self.certified_share(best) if feasible else None
         solver["region_graph_checks"] = [{"threshold_m": c.threshold_m, "certified": c.certified,
-                                          "emptied_hop": c.emptied_hop} for c in self._graph_checks.values()]
+                                          "emptied_hop": c.emptied_hop, "sweeps": c.sweeps}
+                                         for c in self._graph_checks.values()]
         solver["relaxation_checks"] = [{"threshold_m": c.threshold_m, "certified": c.certified, "reason": c.reason,
                                         "relaxed_m": c.relaxed_m} for c in self._relaxed.values()]
         solver["gate"] = {"passed_by": passed, "learned_estimate_m": self.estimate_m,
@@ -412,7 +413,8 @@ def arm2air(ctx: SolveContext) -> Result:
         # (they come first) is polished or shown unable to beat the best: an estimate above the
         # optimum would pass the first fair one (val/000: a top-1 hypothesis 3 % short passed
         # while hypothesis 2 polished to the optimum). The relaxation is solved then too, and
-        # not for the later candidates: they seldom gain, and each relaxation costs 5-20 ms.
+        # not for the later candidates: they seldom gain, and each relaxation costs 5-20 ms;
+        # the region graph's check goes deep then (a quick one, for each best, costs 2-8 ms).
         if gate.passed_by(best, learned=tried >= len(proposals.relays), costly=tried == len(proposals.relays)):
             break
     ctx.solver["candidates_polished"] = tried - screen.skipped

@@ -50,7 +50,8 @@ __all__ = ["RegionGraphBound", "RegionGraphChecks", "region_graph_bound"]
 _TOL_M = 1e-6
 _TOL_SHARE = 1e-9
 _SWEEPS = 8
-# The boxes have settled once a sweep shrinks their summed edge lengths by no more than this.
+# The boxes count as settled once a sweep shrinks their summed edge lengths by no more than
+# this (metres).
 _SETTLED_M = 1e-3
 
 
@@ -58,8 +59,9 @@ _SETTLED_M = 1e-3
 class RegionGraphBound:
     """``certified``: no chain of the corridor model has a longest hop of at most
     ``threshold_m``; ``emptied_hop``: the hop left without a region (None where not certified);
-    ``sweeps``: the sweeps run; ``settled``: the boxes reached their fixed point, so that no
-    further sweep could certify (always so where certified)."""
+    ``sweeps``: the sweeps run; ``settled``: the last sweep shrank the boxes by at most a
+    millimetre in all (their fixed point, or as good as), so that no more are run (always so
+    where certified)."""
 
     threshold_m: float
     certified: bool
@@ -159,8 +161,9 @@ class _Propagation:
         while self.emptied is None and not self.settled and self.sweeps < sweeps:
             self.emptied = self._sweep(H)
             self.sweeps += 1
-            # A sweep that left the boxes as they were has reached the fixed point: no later
-            # sweep can empty a hop.
+            # A sweep that left the boxes as they were has reached the fixed point, where no
+            # later sweep can empty a hop; one that shrank them by a millimetre in all is
+            # taken for it (only a certificate can be lost so, never given wrongly).
             before, self._last_extent = self._last_extent, self._extent()
             self.settled = self.emptied is not None or before - self._last_extent <= _SETTLED_M
 
