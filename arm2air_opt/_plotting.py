@@ -235,7 +235,10 @@ def _draw_buildings_3d(ax, scenario, cmap, norm) -> None:
         return
     coll = Poly3DCollection(faces, facecolors=colors, edgecolors=(0.2, 0.2, 0.2, 0.35),
                             linewidths=0.3, alpha=0.45, shade=True, zorder=2)
-    ax.add_collection3d(coll)
+    # No autoscale (the limits are the workspace's, set afterwards): given faces of unequal
+    # length, matplotlib pads them with uninitialised memory, which its autoscale reads, and
+    # now and then an axis limit came out inf and add_collection3d raised.
+    ax.add_collection3d(coll, autolim=False)
 
 
 def _clip_top(part, z_top: float):
@@ -300,7 +303,7 @@ def _draw_corridor_3d(ax, ws: Workspace) -> None:
     (x0, y0, _), (x1, y1, _) = ws.min, ws.max
     planes = [np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]]) for z in (ws.z_min, ws.z_max)]
     ax.add_collection3d(Poly3DCollection(planes, facecolors=_CORRIDOR_COLOR, alpha=0.07,
-                                         edgecolors="none", zorder=1))
+                                         edgecolors="none", zorder=1), autolim=False)
     for plane in planes:
         ring = np.vstack([plane, plane[:1]])
         ax.plot(ring[:, 0], ring[:, 1], ring[:, 2], color=_CORRIDOR_COLOR, lw=0.7, ls=":", zorder=1)

@@ -149,3 +149,24 @@ def test_importing_the_module_does_not_import_matplotlib():
     code = "import sys, arm2air_opt._plotting; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_buildings_of_unequal_faces_draw_whatever_memory_matplotlib_pads_them_with(scenario, chains, monkeypatch):
+    """matplotlib pads the faces of unequal length (the tower's hexagon beside quads) with
+    np.empty memory and its 3D autoscale read it: a huge value there overflowed its margins
+    to an infinite axis limit, and add_collection3d raised, now and then. Here every fresh
+    float array is full of the most negative float, every time."""
+    real_empty = np.empty
+
+    def poisoned(shape, dtype=float, *args, **kwargs):
+        out = real_empty(shape, dtype, *args, **kwargs)
+        if np.issubdtype(out.dtype, np.floating):
+            out.fill(-np.finfo(out.dtype).max)
+        return out
+
+    monkeypatch.setattr(np, "empty", poisoned)
+    fig = plot_scenario(scenario, chains)
+    ax3d = fig.axes[1]
+    ws = scenario.workspace
+    assert ax3d.get_zlim() == pytest.approx((ws.min[2], ws.max[2]))
+    assert ax3d.get_xlim() == pytest.approx((ws.min[0], ws.max[0]))
