@@ -80,8 +80,8 @@ class RefineOptions:
     region_graph_bound: bool = True
     # Its sweeps at most (it stops earlier once a sweep leaves the boxes as they were): on the
     # 39 test maps 2, 4, 8 and 16 sweeps reached 0.978, 0.984, 0.986 and 0.987 of the
-    # optimum's longest hop on the loosest map, and a check that certifies nothing took 5.8,
-    # 9.4, 10.9 and 11.1 ms (median).
+    # optimum's longest hop on the loosest map; a check that certifies nothing, at the
+    # optimum, takes 5 ms at 2 sweeps and 16 ms at 8 (`python -m studies.bench_bounds`).
     region_graph_sweeps: int = 8
     # And the corridor model's convex relaxation (``_relaxation_bound``, certified; 5-20 ms,
     # tried once every proposal is polished and after each topology step that gains, before the

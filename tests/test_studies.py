@@ -106,3 +106,15 @@ def test_results_table_refuses_a_file_with_other_columns(tmp_path):
     assert ResultsTable(path, ["a", "b"], ["a"]).has(a=1)
     with pytest.raises(ValueError, match="columns"):
         ResultsTable(path, ["a", "c"], ["a"])
+
+
+def test_bench_bounds_prints_each_certificate_and_finds_none_above_the_reference():
+    cmd = [sys.executable, "-m", "studies.bench_bounds", "--splits", "planning-test", "--maps", "1",
+           "--sweeps", "1,2", "--teachers", "pipeline", "--workers", "1"]
+    run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    for name in ("straight line", "detour", "region graph x1", "region graph x2", "relaxation"):
+        assert name in run.stdout
+    assert "UNSOUND" not in run.stdout and "(1 maps)" in run.stdout
+    bad = subprocess.run(cmd[:-6] + ["--sweeps", "0"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "--sweeps" in bad.stderr
