@@ -7,8 +7,8 @@ Each relay end lies in the bounding box of its hop's region by six rows over the
 one model. On the first full comm-holdout map (348 assignments) that is 782 rows where per-face
 big-M rows made 3,283, and 370 variables where the hull's copies made 2,440. The 13 topology
 MILPs of the test maps' searches took 1.31-1.40 s in all where they took 1.44-1.50 s (HiGHS,
-two passes; one of them slower), and Clarabel's relaxations half the time. A face that a region's box does not imply
-(a polytope region) keeps a big-M row, or in hull form a copy of the pair.
+two passes), and Clarabel's relaxations half the time. A face that a region's box does not
+imply (a polytope region) keeps a big-M row, or in hull form a copy of the pair.
 
 The rows are written a block at a time with numpy (one block per hop, and one for every relay
 end at once), not one row at a time: on the full comm-holdout maps the writer takes about 3 ms

@@ -414,7 +414,8 @@ def arm2air(ctx: SolveContext) -> Result:
         # optimum would pass the first fair one (val/000: a top-1 hypothesis 3 % short passed
         # while hypothesis 2 polished to the optimum). The relaxation is solved then too, and
         # not for the later candidates: they seldom gain, and each relaxation costs 5-20 ms;
-        # the region graph's check goes deep then (a quick one, for each best, costs 2-8 ms).
+        # the region graph's check goes deep then (a quick one, for each best, took 1-10 ms on
+        # the test maps' search maps).
         if gate.passed_by(best, learned=tried >= len(proposals.relays), costly=tried == len(proposals.relays)):
             break
     ctx.solver["candidates_polished"] = tried - screen.skipped

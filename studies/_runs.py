@@ -45,7 +45,7 @@ from ._executors import EXECUTORS, make_executor
 from ._store import Store, canonical_json, digest, write_atomic, write_csv
 
 __all__ = ["RUNNER_FAILURES", "ResultsTable", "Task", "add_runner_arguments", "code_digest", "format_table",
-           "package_versions", "parse_numbers", "plot_vs_paper", "read_run_info", "run_tasks", "runner_options",
+           "package_versions", "parse_counts", "parse_numbers", "plot_vs_paper", "read_run_info", "run_tasks", "runner_options",
            "write_csv", "write_run_info"]
 
 RUNNER_FAILURES = ("failed", "timeout")        # statuses of tasks that gave no output
@@ -293,6 +293,19 @@ def parse_numbers(text: str, flag: str) -> list[float]:
         return [float(s) for s in text.split(",") if s]
     except ValueError:
         raise SystemExit(f"error: {flag}: {text!r} must be comma-separated numbers") from None
+
+
+def parse_counts(text: str, flag: str, least: int = 0) -> list[int]:
+    """A comma-separated list of integers of at least ``least`` ('' for none); a one-line exit
+    otherwise, naming the flag and the item."""
+    counts = []
+    for item in (s.strip() for s in text.split(",")):
+        if not item:
+            continue
+        if not item.isdigit() or int(item) < least:
+            raise SystemExit(f"error: {flag}: {item!r} must be an integer of at least {least}")
+        counts.append(int(item))
+    return counts
 
 
 def add_runner_arguments(parser) -> None:

@@ -26,6 +26,8 @@ import numpy as np
 
 import arm2air_opt as ao
 
+from ._runs import parse_counts
+
 __all__ = ["main"]
 
 _TOL = 1e-4
@@ -56,15 +58,6 @@ def _timed(check, threshold: float, repeats: int = 3) -> float:
     return best
 
 
-def _parse_sweeps(text: str) -> list[int]:
-    counts = []
-    for item in (s.strip() for s in text.split(",")):
-        if not item.isdigit() or int(item) < 1:
-            raise SystemExit(f"--sweeps: {item!r} is not a positive integer")
-        counts.append(int(item))
-    return counts
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m studies.bench_bounds", description=__doc__.split("\n\n")[0])
     p.add_argument("--splits", default="planning-test,comm-holdout")
@@ -75,7 +68,9 @@ def main(argv: list[str] | None = None) -> int:
                         "coarse start (not certified; a smoke test)")
     p.add_argument("--workers", type=int, default=2, help="processes for teachers not yet cached")
     args = p.parse_args(argv)
-    sweeps = _parse_sweeps(args.sweeps)
+    sweeps = parse_counts(args.sweeps, "--sweeps", least=1)
+    if not sweeps:
+        raise SystemExit("error: --sweeps: give at least one sweep count")
     from arm2air_learn import build_teachers
 
     names = ["straight line", "detour"] + [f"region graph x{s}" for s in sweeps] + ["relaxation"]

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import arm2air_opt as ao
 
-from ._runs import (Task, add_runner_arguments, format_table, parse_numbers, run_tasks, runner_options, write_csv,
+from ._runs import (Task, add_runner_arguments, format_table, parse_counts, parse_numbers, run_tasks, runner_options, write_csv,
                     write_run_info)
 from ._tasks import refine_options_to_dict
 
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     slacks = parse_numbers(args.slacks, "--slacks")
     learned = [None if s.strip() == "off" else parse_numbers(s, "--learned-slacks")[0]
                for s in args.learned_slacks.split(",") if s.strip()]
-    overfly = _counts(args.overfly_samples, "--overfly-samples")
+    overfly = parse_counts(args.overfly_samples, "--overfly-samples")
     logging.getLogger("drake").setLevel(logging.WARNING)
 
     specs = ao.split_specs(args.split)
@@ -182,18 +182,6 @@ def choose(rows: list[dict], quota: float) -> dict:
         ok = [s for s in rows if s["within"] == top]
         ok = [s for s in ok if s["gap_max"] == min(t["gap_max"] for t in ok)]
     return min(ok, key=lambda s: (s["topology"], _slack_value(s["slack"])))
-
-
-def _counts(text: str, flag: str) -> list[int]:
-    """Non-negative integers from a comma-separated list ('' for none)."""
-    counts = []
-    for item in (s.strip() for s in text.split(",")):
-        if not item:
-            continue
-        if not item.isdigit():
-            raise SystemExit(f"{flag}: {item!r} is not a non-negative integer")
-        counts.append(int(item))
-    return counts
 
 
 def _slack_value(label: str) -> float:
