@@ -9,17 +9,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ._cities import FAMILIES, SPLITS, TARGET_SCALE, generate_city, split_specs
-from ._coarse import coarse_chain
 from ._errors import ChainError, InputError, within
-from ._metrics import Metrics, as_chain, evaluate, straight_chain
-from ._mi_backends import BACKENDS
-from ._methods import methods
-from ._result import Result, Status
-from ._scenario import Scenario
-from ._scenario_io import FORMAT as _SCENARIO_FORMAT
-from ._scenario_io import load_scenario, save_scenario
 from ._validate import check_time_limit, read_json
+from .cities._generator import FAMILIES, SPLITS, TARGET_SCALE, generate_city, split_specs
+from .model.backends import BACKENDS
+from .refine._coarse import coarse_chain
+from .refine._methods import methods
+from .scene._metrics import Metrics, as_chain, evaluate, straight_chain
+from .scene._result import Result, Status
+from .scene._scenario import Scenario
+from .scene._scenario_io import FORMAT as _SCENARIO_FORMAT
+from .scene._scenario_io import load_scenario, save_scenario
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -164,7 +164,7 @@ def _generate(args) -> int:
 
 
 def _import_cityjson(args) -> int:
-    from ._cityjson import import_cityjson
+    from .cities._cityjson import import_cityjson
 
     _check_out(args.out)
     scn = import_cityjson(args.city, gateway=args.gateway, target=args.target, crop=args.crop,
@@ -196,8 +196,8 @@ _DEFAULT_START_METHODS = ("arm2air", "nlp")     # the methods that take the defa
 
 
 def _solve(args) -> int:
-    from ._refine import solve
-    from ._warmstart import ChainStart
+    from .refine._solve import solve
+    from .refine._warmstart import ChainStart
 
     check_time_limit(args.time_limit, "--time-limit")
     _check_out(args.out)  # before the solve, not after it
@@ -212,7 +212,7 @@ def _solve(args) -> int:
     if warm is None and args.method in _DEFAULT_START_METHODS:
         # The default start's first load (imports, seconds) is the process's start-up, as the
         # other imports are; --time-limit is then the solve's own.
-        from ._warmstart import default_warm_start
+        from .refine._warmstart import default_warm_start
 
         default_warm_start()
     result = solve(scn, prior=prior, warm_start=warm, method=args.method, backend=args.backend,
@@ -227,7 +227,7 @@ def _solve(args) -> int:
 
 
 def _plot(args) -> int:
-    from ._plotting import plot_scenario
+    from .viz._plotting import plot_scenario
 
     _check_out(args.out)
     scn = load_scenario(args.scenario)
@@ -241,7 +241,7 @@ _DEMO_CITIES = ("delft", "rotterdam", "denhaag")
 
 
 def _view(args) -> int:
-    from ._view import view
+    from .viz._view import view
 
     _check_out(args.out)
     scn = load_scenario(args.scenario)
@@ -288,10 +288,10 @@ def _view_stages(scn: Scenario, name: str, value) -> list[tuple[str, object]]:
 
 
 def _demo(args) -> int:
-    from ._cityjson import import_cityjson, shipped_city
-    from ._plotting import plot_scenario
-    from ._refine import solve
-    from ._view import view
+    from .cities._cityjson import import_cityjson, shipped_city
+    from .refine._solve import solve
+    from .viz._plotting import plot_scenario
+    from .viz._view import view
 
     check_time_limit(args.time_limit, "--time-limit")
     _check_out(args.out, folder=True)

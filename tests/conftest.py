@@ -64,7 +64,7 @@ def detour_chain(scn: ao.Scenario) -> np.ndarray:
 def corner_cut_corridors(boxes) -> "ao.Corridors":
     """Box corridors with a corner cut off each box (x + y <= its top corner's sum - 1 m):
     polytopes that their bounding boxes do not describe."""
-    from arm2air_opt._corridors import corridors_from_halfspaces
+    from arm2air_opt.corridors._corridors import corridors_from_halfspaces
 
     return corridors_from_halfspaces([
         (np.vstack([boxes.A[r], [1.0, 1.0, 0.0]]), np.append(boxes.b[r], boxes.hi[r, 0] + boxes.hi[r, 1] - 1.0))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from arm2air_opt import ScenarioError, evaluate, load_scenario, save_scenario, straight_chain
-from arm2air_opt._cityjson import CityJSONWarning, import_cityjson, shipped_city
+from arm2air_opt.cities._cityjson import CityJSONWarning, import_cityjson, shipped_city
 
 CITIES = ("delft", "rotterdam", "denhaag")
 KINDS = ("Building", "BuildingPart")

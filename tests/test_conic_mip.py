@@ -8,7 +8,7 @@ import pytest
 
 import arm2air_opt as ao
 from arm2air_opt import assignment_bound, build_corridor_problem, infer_assignment, to_conic_mip
-from arm2air_opt._relaxation_bound import solve_relaxation
+from arm2air_opt.bounds._relaxation import solve_relaxation
 from conftest import corner_cut_corridors, detour_chain, wall_scenario
 
 _TOL = 1e-9

@@ -9,7 +9,7 @@ import pytest
 from scipy.optimize import linprog
 
 import arm2air_opt as ao
-from arm2air_opt._corridors import (
+from arm2air_opt.corridors._corridors import (
     Corridors, corridors_from_boxes, corridors_from_halfspaces, coverage_sample, free_space_corridors,
 )
 
@@ -451,7 +451,7 @@ def test_outputs_are_read_only(box_maps):
 
 
 def test_endpoint_boxes_hold_their_endpoint_are_free_and_cannot_grow():
-    from arm2air_opt._regions_iris import _box_is_free, _endpoint_boxes, _inflated_polytopes
+    from arm2air_opt.corridors._iris import _box_is_free, _endpoint_boxes, _inflated_polytopes
 
     scn = _polytope_city()
     boxes = _endpoint_boxes(scn, MARGIN, [])                  # no region holds either endpoint yet

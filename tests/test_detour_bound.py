@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import arm2air_opt as ao
-from arm2air_opt import _detour_bound
+from arm2air_opt.bounds import _detour as _detour_bound
 from conftest import wall_scenario
 
 

@@ -7,7 +7,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import arm2air_opt as ao  # noqa: E402
-from arm2air_opt._warmstart import WarmStart  # noqa: E402
+from arm2air_opt.refine._warmstart import WarmStart  # noqa: E402
 from arm2air_learn._checkpoint import read_checkpoint_info, save_checkpoint  # noqa: E402
 from arm2air_learn._provider import DEFAULT_CHECKPOINT, SOURCE_LIBRARY, TransformerWarmStart  # noqa: E402
 from arm2air_learn._training import save_compact_checkpoint  # noqa: E402
@@ -47,7 +47,7 @@ def test_tiny_checkpoint_loads_and_proposes_inside(tmp_path):
     assert not np.allclose(ws.propose(wall_scenario()),
                            ws.propose(wall_scenario(gateway=[5.0, 5.0, 3.0], target=[85.0, 72.0, 5.0])))
     # it plugs into the protocol checker of arm2air_opt
-    from arm2air_opt._warmstart import propose_relays
+    from arm2air_opt.refine._warmstart import propose_relays
     assert propose_relays(ws, wall_scenario()).shape == (7, 3)
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import arm2air_opt as ao
-from arm2air_opt import _methods
+from arm2air_opt.refine import _methods
 
 from conftest import wall_scenario
 
@@ -125,7 +125,7 @@ def test_polish_repairs_a_chain_whose_hops_lie_outside_every_region():
 
 
 def test_a_default_start_that_cannot_serve_gives_way_to_the_coarse_chain(monkeypatch):
-    from arm2air_opt import _context
+    from arm2air_opt.refine import _context
 
     class TooFewRelays:
         name = "narrow-model"

@@ -11,7 +11,7 @@ import arm2air_opt as ao
 
 from conftest import wall_scenario
 
-FAULT = "arm2air_opt._isolate._fault_for_tests"        # the runner's test seam
+FAULT = "arm2air_opt.model._isolate._fault_for_tests"        # the runner's test seam
 
 
 def _wall_problem(relays: int = 7):
@@ -120,7 +120,7 @@ def test_a_child_solution_equals_the_models_optimum_and_records_its_overhead():
 
 
 def test_payloads_round_trip_arrays_and_json_and_refuse_objects(tmp_path):
-    from arm2air_opt._isolate import read_payload, write_payload
+    from arm2air_opt.model._isolate import read_payload, write_payload
 
     rng = np.random.default_rng(3)
     payload = {"f": rng.normal(size=(4, 3)), "i": np.arange(7, dtype=np.int32), "b": rng.random(5) > 0.5,

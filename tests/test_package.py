@@ -37,9 +37,9 @@ def test_no_private_imports_across_packages():
 
 def test_the_private_import_check_can_fail(tmp_path):
     probe = tmp_path / "probe.py"
-    probe.write_text("from arm2air_opt._refine import solve\nimport arm2air_learn._lora\nfrom ._runs import x\n"
+    probe.write_text("from arm2air_opt.refine._solve import solve\nimport arm2air_learn._lora\nfrom ._runs import x\n"
                      "from studies._runs import y\n")
-    assert private_imports(probe, "studies") == {"arm2air_opt._refine", "arm2air_learn._lora"}
+    assert private_imports(probe, "studies") == {"arm2air_opt.refine._pipeline", "arm2air_learn._lora"}
 
 
 def test_public_api_is_explicit():

@@ -16,7 +16,7 @@ from matplotlib.image import imread  # noqa: E402
 from arm2air_opt import (  # noqa: E402
     Box, Building, ChainError, ChannelModel, ConvexPolytope, Scenario, Workspace, evaluate, straight_chain,
 )
-from arm2air_opt._plotting import plot_chains_grid, plot_scenario  # noqa: E402
+from arm2air_opt.viz._plotting import plot_chains_grid, plot_scenario  # noqa: E402
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -146,7 +146,7 @@ def test_grid_has_a_planar_and_a_3d_view_per_map(scenario, chains, tmp_path):
 
 
 def test_importing_the_module_does_not_import_matplotlib():
-    code = "import sys, arm2air_opt._plotting; print('matplotlib' in sys.modules)"
+    code = "import sys, arm2air_opt.viz._plotting; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

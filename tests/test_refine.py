@@ -215,7 +215,7 @@ def test_bad_backend_and_form_names_are_rejected():
 
 
 def test_the_topology_search_writes_the_compact_model_and_micp_the_full_one(monkeypatch):
-    from arm2air_opt import _context
+    from arm2air_opt.refine import _context
 
     written = []
     solve_it = _context.solve_corridor_problem
@@ -366,7 +366,7 @@ def test_a_warm_start_of_the_wrong_shape_is_rejected():
 
 
 def test_default_warm_start_falls_back_to_the_coarse_chain(monkeypatch):
-    import arm2air_opt._warmstart as ws
+    import arm2air_opt.refine._warmstart as ws
 
     monkeypatch.setattr(ws, "entry_points", lambda group: [])
     monkeypatch.setattr(ws, "_registered", None)
@@ -436,7 +436,7 @@ def test_micp_keeps_time_for_the_polish_of_a_timed_out_incumbent(monkeypatch):
     and verified, not refused at the deadline."""
     from dataclasses import replace as with_fields
 
-    from arm2air_opt import _context
+    from arm2air_opt.refine import _context
 
     scn = wall_scenario()
     exact = ao.solve_corridor_problem(ao.build_corridor_problem(scn, ao.free_space_corridors(scn)), "scip",
@@ -458,7 +458,7 @@ def test_the_repair_is_the_cheapest_sequence_of_meeting_regions():
     """Against enumeration on random box sets: the repair's regions meet from hop to hop and
     cost no more than any sequence that does (violation weighs _VIOLATION_WEIGHT per metre,
     slack inside earns one)."""
-    from arm2air_opt._corridor_model import _VIOLATION_WEIGHT, _hop_slack
+    from arm2air_opt.model._corridor_model import _VIOLATION_WEIGHT, _hop_slack
 
     rng = np.random.default_rng(3)
     checked = 0
@@ -482,7 +482,7 @@ def test_the_repair_is_the_cheapest_sequence_of_meeting_regions():
 
 
 def test_overfly_candidates_fly_at_the_ceiling_displaced_in_growing_steps_to_both_sides():
-    from arm2air_opt._refine import _candidates
+    from arm2air_opt.refine._pipeline import _candidates
 
     scn = wall_scenario()
     warm = ao.straight_chain(scn)[1:-1]

@@ -137,7 +137,7 @@ def _cand(d):
 
 
 def test_the_gate_checks_quickly_then_deeply_and_never_again_what_it_knows():
-    from arm2air_opt._refine import _Gate
+    from arm2air_opt.refine._gate import QualityGate as _Gate
 
     calls = []
 

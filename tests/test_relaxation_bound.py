@@ -29,7 +29,7 @@ def test_no_threshold_at_or_above_a_chain_is_certified_and_below_the_straight_li
 
 
 def test_a_stall_on_the_compact_form_is_settled_by_the_full_one(monkeypatch):
-    from arm2air_opt import _relaxation_bound
+    from arm2air_opt.bounds import _relaxation as _relaxation_bound
 
     scn = wall_scenario()
     problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
@@ -106,7 +106,7 @@ def test_the_option_and_the_threshold_are_checked():
 
 
 def _gate_with(relaxation, detour=None):
-    from arm2air_opt._refine import _Gate
+    from arm2air_opt.refine._gate import QualityGate as _Gate
     scn = wall_scenario()
     return scn, _Gate(scn, None, RefineOptions().quality_slack, None, detour, relaxation)
 

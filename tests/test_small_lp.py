@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from arm2air_opt._small_lp import INFEASIBLE, OPTIMAL, OTHER, small_lp
+from arm2air_opt.corridors._small_lp import INFEASIBLE, OPTIMAL, OTHER, small_lp
 
 
 def test_random_lps_match_scipy():
@@ -33,7 +33,7 @@ def test_infeasible_and_unbounded_are_told_apart():
 
 
 def test_no_banner_reaches_stdout():
-    code = ("from arm2air_opt._small_lp import small_lp; "
+    code = ("from arm2air_opt.corridors._small_lp import small_lp; "
             "print(small_lp([1.0], [[-1.0]], [0.0], [-1.0], [1.0])[0])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr

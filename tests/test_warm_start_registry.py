@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import arm2air_opt as ao
-import arm2air_opt._warmstart as _warmstart
+import arm2air_opt.refine._warmstart as _warmstart
 from conftest import wall_scenario
 
 GROUP = ao.ENTRY_POINT_GROUP
@@ -88,7 +88,7 @@ def _cold_registry(monkeypatch) -> list:
         return ao.StraightLineStart()
 
     monkeypatch.setattr(_warmstart, "_loaded_once", False)
-    monkeypatch.setattr("arm2air_opt._context.default_warm_start", load)
+    monkeypatch.setattr("arm2air_opt.refine._context.default_warm_start", load)
     return loads
 
 

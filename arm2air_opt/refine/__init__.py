@@ -1,0 +1,54 @@
+"""The refinement and ``solve()``: the public entry point and its checks (``_solve``), the
+method registry (``_methods``), the context every method works with (``_context``), the
+settings (``_options``), the CasADi/IPOPT NLP (``_nlp``), the quality gate (``_gate``), the
+arm2air pipeline (``_pipeline``), the single-stage methods ``micp`` and ``nlp``
+(``_micp_nlp``), the coarse grid chain and the warm-start protocol (``_warmstart``).
+"""
+
+from . import _micp_nlp  # noqa: F401  (registers the methods micp and nlp)
+from ._coarse import coarse_chain
+from ._context import Candidate, SolveContext, better
+from ._methods import METHOD_ENTRY_POINT_GROUP, MethodSpec, get_method, methods, register_method
+from ._nlp import NLPSolution, NLPWeights, RefinementNLP, refinement_nlp
+from ._options import RefineOptions
+from ._pipeline import proposal_order
+from ._solve import solve
+from ._warmstart import (
+    COLD_LOAD_ALLOWANCE_S,
+    ENTRY_POINT_GROUP,
+    ChainStart,
+    CoarseChainStart,
+    Proposals,
+    StraightLineStart,
+    WarmStart,
+    default_warm_start,
+    default_warm_start_loaded,
+)
+
+__all__ = [
+    "coarse_chain",
+    "Candidate",
+    "SolveContext",
+    "better",
+    "METHOD_ENTRY_POINT_GROUP",
+    "MethodSpec",
+    "get_method",
+    "methods",
+    "register_method",
+    "NLPSolution",
+    "NLPWeights",
+    "RefinementNLP",
+    "refinement_nlp",
+    "RefineOptions",
+    "proposal_order",
+    "solve",
+    "ENTRY_POINT_GROUP",
+    "ChainStart",
+    "CoarseChainStart",
+    "Proposals",
+    "StraightLineStart",
+    "WarmStart",
+    "default_warm_start",
+    "default_warm_start_loaded",
+    "COLD_LOAD_ALLOWANCE_S",
+]

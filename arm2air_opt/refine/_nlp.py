@@ -1,0 +1,249 @@
+"""The refinement NLP of Eq. (objective), in CasADi, solved by IPOPT.
+
+Decision variables: the relays X (N, 3) and s, the bottleneck capacity (epigraph).
+
+    minimise    -s + lambda_tau * sum_h L / c_h(X) + lambda_m * sum_i ||x_i - x0_i||^2
+    subject to  c_h(X) >= s >= c_min             (bottleneck and minimum rate, every hop)
+                ||x_{h+1} - x_h||^2 <= r_max^2   (range)
+                A_h x_h <= b_h, A_h x_{h+1} <= b_h (LoS: both ends in the hop's free region)
+                ||x_i - x_j||^2 >= d_safe^2      (separation, every node pair but g-t)
+                lo <= x_i <= hi                  (workspace box and altitude corridor)
+
+with the exact Shannon capacity c_h = B log2(1 + SNR_1m / d_h^alpha). The paper's penalty
+terms for range, altitude, separation, LoS and bounds are hard constraints here, so any
+point IPOPT accepts satisfies them; and since c_h >= c_min > eps_c on that set, the clipped
+delay L / max(c_h, eps_c) equals L / c_h. Units inside: Mbit/s, Mbit, seconds, metres.
+
+The problem is built once per (N, region rows) as a parametric ``nlpsol`` and re-solved with
+new data (endpoints, prior, regions, channel, weights); primal and primal-dual warm starts
+are supported.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._errors import InputError
+from ..scene._result import Status
+from ..scene._scenario import Scenario
+
+__all__ = ["NLPWeights", "NLPSolution", "RefinementNLP", "refinement_nlp"]
+
+_MAX_WALL_S = 10.0
+_DIST_EPS_M2 = 1e-6        # d = sqrt(q + eps): smooth at q = 0, 1e-3 m floor like the channel
+
+
+@dataclass(frozen=True)
+class NLPWeights:
+    """Weights of the secondary terms, in Mbit/s per unit: delay (per second of end-to-end
+    delay) and movement (per square metre of displacement from the prior). The bottleneck
+    capacity has weight 1; the defaults are small so that it dominates (they were not
+    selected on the validation split)."""
+
+    delay: float = 0.02
+    move: float = 1e-4
+
+    def __post_init__(self) -> None:
+        for name in ("delay", "move"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise InputError(f"weights.{name}", value, "must be a finite number >= 0")
+
+
+@dataclass(frozen=True, eq=False)
+class NLPSolution:
+    status: Status
+    relays: np.ndarray | None
+    objective: float | None
+    iterations: int
+    time_s: float
+    return_status: str
+    lam_x: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.status in (Status.OPTIMAL, Status.FEASIBLE)
+
+
+# IPOPT return status -> Status; a local optimum is "optimal for the NLP" only.
+_IPOPT_STATUS = {
+    "Solve_Succeeded": Status.OPTIMAL,
+    "Solved_To_Acceptable_Level": Status.FEASIBLE,
+    "Feasible_Point_Found": Status.FEASIBLE,
+    "Infeasible_Problem_Detected": Status.INFEASIBLE,
+    "Maximum_CpuTime_Exceeded": Status.TIMEOUT,
+    "Maximum_WallTime_Exceeded": Status.TIMEOUT,
+}
+
+
+# IPOPT's iteration cap. Of 468 polishes that converged (the 69 val and test maps, Delft, and
+# 10-15 relay maps with arm2air, micp, rrt and impc-md), the most took 72 iterations; the ones
+# that end "infeasible" took 85-220 and one ran to the former cap of 300: past 150 a polish
+# only spends the budget. The last iterate of a capped run is verified like any other.
+_MAX_ITER = 150
+
+
+class RefinementNLP:
+    """The parametric NLP for N relays and F half-spaces per region (see module docstring)."""
+
+    def __init__(self, n_relays: int, n_faces: int, *, max_iter: int = _MAX_ITER):
+        import casadi as ca
+
+        self.n, self.F = int(n_relays), int(n_faces)
+        n, F, H = self.n, self.F, self.n + 1
+        X = ca.SX.sym("X", 3, n)
+        s = ca.SX.sym("s")
+        w = ca.vertcat(ca.vec(X), s)
+        # parameters
+        g, t = ca.SX.sym("g", 3), ca.SX.sym("t", 3)
+        X0 = ca.SX.sym("X0", 3, n)
+        A = ca.SX.sym("A", F * 3, H)           # column h: region of hop h, rows (f, d) f-major
+        b = ca.SX.sym("b", F, H)
+        r_max, d_safe = ca.SX.sym("r_max"), ca.SX.sym("d_safe")
+        snr1, alpha, bw, packet = ca.SX.sym("snr1"), ca.SX.sym("alpha"), ca.SX.sym("bw_mhz"), ca.SX.sym("L_mbit")
+        lam_delay, lam_move = ca.SX.sym("lam_delay"), ca.SX.sym("lam_move")
+        p = ca.vertcat(g, t, ca.vec(X0), ca.vec(A), ca.vec(b), r_max, d_safe, snr1, alpha, bw, packet,
+                       lam_delay, lam_move)
+
+        nodes = ca.horzcat(g, X, t)                                    # (3, N+2)
+        diff = nodes[:, 1:] - nodes[:, :-1]                            # (3, N+1)
+        q = ca.sum1(diff**2).T                                         # (N+1,) squared hop lengths
+        dist = ca.sqrt(q + _DIST_EPS_M2)
+        cap = bw * ca.log(1 + snr1 * dist ** (-alpha)) / np.log(2.0)  # (N+1,) Mbit/s
+        delay = ca.sum1(packet / cap)
+        move = ca.sumsqr(X - X0)
+        f = -s + lam_delay * delay + lam_move * move
+
+        cons, lbg, ubg, self.blocks = [], [], [], {}
+
+        def block(name, expr, lo, hi):
+            start = sum(int(c.numel()) for c in cons)
+            cons.append(expr)
+            lbg.append(np.broadcast_to(lo, (int(expr.numel()),)).astype(float))
+            ubg.append(np.broadcast_to(hi, (int(expr.numel()),)).astype(float))
+            self.blocks[name] = slice(start, start + int(expr.numel()))
+
+        block("bottleneck", cap - s, 0.0, np.inf)
+        block("range", q - r_max**2, -np.inf, 0.0)
+        los = []
+        for h in range(H):
+            Ah = ca.reshape(A[:, h], 3, F).T                           # (F, 3)
+            for node in (h, h + 1):
+                if 1 <= node <= n:
+                    los.append(Ah @ X[:, node - 1] - b[:, h])
+        block("los", ca.vertcat(*los), -np.inf, 0.0)
+        pairs = [(i, j) for i in range(n + 2) for j in range(i + 1, n + 2)
+                 if not (i == 0 and j == n + 1)]
+        self.pairs = np.array(pairs)
+        sep = [ca.sumsqr(nodes[:, i] - nodes[:, j]) - d_safe**2 for i, j in pairs]
+        block("separation", ca.vertcat(*sep), 0.0, np.inf)
+        gexpr = ca.vertcat(*cons)
+        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+        self.n_w, self.n_p, self.n_g = int(w.numel()), int(p.numel()), int(gexpr.numel())
+        # Functions for tests and diagnostics (objective, constraints, capacities).
+        self.f_fun = ca.Function("f", [w, p], [f])
+        self.g_fun = ca.Function("g", [w, p], [gexpr])
+        self.cap_fun = ca.Function("cap", [w, p], [cap])
+        opts = {
+            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8, "ipopt.acceptable_tol": 1e-6,
+            "ipopt.mu_strategy": "adaptive", "ipopt.bound_relax_factor": 0.0,
+            # MUMPS's own scalings (MC64 and the like) cost a fifth of a polish on this small,
+            # well-scaled system and changed no iterate (112 recorded polishes: same iteration
+            # counts, objectives within 2e-16; 11-14 ms a polish instead of 15-18 ms)
+            "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
+            # CasADi fixes options when the solver is built, so one wall-time cap per solve
+            # guards the caller's budget; the pipeline skips the NLP when no time is left.
+            "ipopt.max_wall_time": _MAX_WALL_S,
+        }
+        self.solver = ca.nlpsol("refine", "ipopt", {"x": w, "p": p, "f": f, "g": gexpr}, opts)
+        opts_warm = dict(opts, **{"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                                  "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6})
+        self.solver_warm = ca.nlpsol("refine_warm", "ipopt", {"x": w, "p": p, "f": f, "g": gexpr}, opts_warm)
+
+    # ---------------------------------------------------------------------------------
+
+    def parameters(self, scenario: Scenario, prior: np.ndarray, A: np.ndarray, b: np.ndarray,
+                   weights: NLPWeights) -> np.ndarray:
+        """The parameter vector: prior (N, 3), region rows A (N+1, F', 3) and b (N+1, F'),
+        F' <= F (padded here with 0.x <= 1)."""
+        n, F, H = self.n, self.F, self.n + 1
+        if A.shape[1] > F:
+            raise InputError("regions", A.shape, f"have more than {F} half-spaces")
+        Ap = np.zeros((H, F, 3))
+        bp = np.ones((H, F))
+        Ap[:, :A.shape[1]] = A
+        bp[:, :A.shape[1]] = b
+        ch = scenario.channel
+        return np.concatenate([
+            scenario.gateway, scenario.target, np.asarray(prior, float).reshape(n, 3).ravel(),
+            Ap.reshape(H, F * 3).T.ravel(order="F"), bp.T.ravel(order="F"),
+            [scenario.r_max, scenario.d_safe, ch.snr_at_1m, ch.pathloss_exponent, ch.bandwidth_hz / 1e6,
+             ch.packet_bits / 1e6, weights.delay, weights.move],
+        ])
+
+    def bounds(self, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+        ws = scenario.workspace
+        lo = np.array([ws.min[0], ws.min[1], ws.z_min])
+        hi = np.array([ws.max[0], ws.max[1], ws.z_max])
+        c_min = scenario.channel.min_rate_bps / 1e6
+        return (np.concatenate([np.tile(lo, self.n), [c_min]]),
+                np.concatenate([np.tile(hi, self.n), [np.inf]]))
+
+    def initial_point(self, p: np.ndarray, relays: np.ndarray) -> np.ndarray:
+        """w0 with s at the start chain's bottleneck capacity."""
+        w = np.concatenate([np.asarray(relays, float).ravel(), [0.0]])
+        w[-1] = float(np.min(np.asarray(self.cap_fun(w, p)).ravel()))
+        return w
+
+    def solve(self, scenario: Scenario, start: np.ndarray, prior: np.ndarray, A: np.ndarray, b: np.ndarray,
+              weights: NLPWeights = NLPWeights(), *, duals: tuple[np.ndarray, np.ndarray] | None = None,
+              time_limit: float | None = None) -> NLPSolution:
+        """Solve from the relays ``start`` (N, 3). ``duals`` = (lam_x, lam_g) from an earlier
+        solve gives a primal-dual warm start."""
+        t0 = time.perf_counter()
+        p = self.parameters(scenario, prior, A, b, weights)
+        lbx, ubx = self.bounds(scenario)
+        w0 = np.clip(self.initial_point(p, start), lbx, ubx)
+        args = {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": self._lbg, "ubg": self._ubg}
+        solver = self.solver
+        if duals is not None:
+            args["lam_x0"], args["lam_g0"] = duals
+            solver = self.solver_warm
+        try:
+            if time_limit is not None and time_limit <= 0:
+                raise TimeoutError("no time left for the NLP")
+            out = solver(**args)
+        except Exception as exc:  # IPOPT/CasADi failure becomes a status
+            return NLPSolution(Status.FAILED, None, None, 0, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}")
+        stats = solver.stats()
+        code = stats.get("return_status", "unknown")
+        status = _IPOPT_STATUS.get(code, Status.FAILED)
+        w = np.asarray(out["x"]).ravel()
+        return NLPSolution(
+            status=status, relays=w[:-1].reshape(self.n, 3), objective=float(out["f"]),
+            iterations=int(stats.get("iter_count", 0)), time_s=time.perf_counter() - t0, return_status=code,
+            lam_x=np.asarray(out["lam_x"]).ravel(), lam_g=np.asarray(out["lam_g"]).ravel(),
+            stats={"t_wall_solver_s": float(stats.get("t_wall_total", np.nan))},
+        )
+
+
+_CACHE: dict[tuple[int, int], RefinementNLP] = {}
+_CACHE_LOCK = threading.Lock()
+
+
+def refinement_nlp(n_relays: int, n_faces: int) -> RefinementNLP:
+    """The cached NLP for (N, F); F is rounded up to a multiple of 6 so that box and
+    polytope regions of similar size share one build."""
+    n_faces = max(6, int(np.ceil(n_faces / 6.0)) * 6)
+    key = (int(n_relays), n_faces)
+    with _CACHE_LOCK:
+        if key not in _CACHE:
+            _CACHE[key] = RefinementNLP(*key)
+        return _CACHE[key]

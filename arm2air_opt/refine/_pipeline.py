@@ -1,0 +1,331 @@
+"""The feasibility-first refinement pipeline and the public ``solve()``.
+
+Methods (by name):
+
+- ``arm2air``: the paper's refinement (Algorithm 1, lines 7-10). Candidates from the warm
+  start (every proposal of a start that gives several, in ``proposal_order``), the prior, a
+  blend of the two, the coarse grid route, laterally displaced samples and overfly samples
+  (the top proposal at the corridor's ceiling, over the roofs just below it); each candidate's
+  hops are assigned the free regions that already hold them (or, where a hop lies in none, the
+  regions the hops violate least that meet from hop to hop, ``nearest_assignment``) and
+  polished by the NLP from the optimum of the assignment's cone program (``_assignment_bound``:
+  the shortest longest hop with those regions), unless that bound shows the polish cannot
+  beat the best chain so far or cannot be feasible; hard constraints decide before the
+  objective. The quality gate stops at the first chain good enough: its bottleneck capacity
+  within ``quality_slack`` of the capacity at a certified lower bound on the longest hop (the
+  straight-line bound, or the detour bound around buildings too tall to overfly, see
+  ``_detour_bound``, both valid for every verified chain; or, valid for the corridor model's
+  chains, the region-graph bound, ``_region_graph_bound``, a few milliseconds for each chain
+  that is the best so far, and the corridor model's convex relaxation, ``_relaxation_bound``,
+  solved once every proposal is polished and again after each topology step that gains), or within
+  ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
+  uncertified, and only once every proposal is polished; ``solver["gate"]`` says which).
+  When no candidate passes, even after endpoint adjustment of the best one, a topology
+  search solves the corridor model restricted to regions near the best chain, the caller's
+  prior and the coarse grid route (their own regions and one ring of neighbours), for a
+  longest hop at least ``_MIN_GAIN`` shorter than the best chain's (a cutoff: where there is
+  none the backend proves it from its bound instead of finding the neighbourhood's best), then
+  endpoint adjustment re-assigns each hop to the region that now holds it with the most
+  room and polishes again while that helps (a chain that passed before any search, only where
+  its certified share of the optimum is below ``adjust_below_share``).
+- ``micp``: the corridor model cold, with a named backend (default ``scip``, exact), then
+  the same NLP polish on its assignment. Its solver statistics carry the certified optimum.
+- ``nlp``: IPOPT once from the given chain alone, each hop held in the region that best
+  fits it.
+
+Every returned chain goes through the exact verifier; a chain that fails it is never
+reported feasible.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from ..bounds._assignment import AssignmentBound, assignment_bound
+from ..bounds._detour import detour_bound
+from ..bounds._region_graph import RegionGraphBound, RegionGraphChecks
+from ..bounds._relaxation import RelaxationBound, reach_pruned, relaxation_bound
+from ..model._corridor_model import CorridorProblem, geometric_order, hop_assignment, infer_assignment
+from ..model._isolate import prestart
+from ..model.backends import CUTOFF_BACKENDS, EXACT_BACKENDS
+from ..scene._result import Result
+from ..scene._scenario import Scenario
+from ._coarse import coarse_chain
+from ._context import Candidate, SolveContext, better
+from ._gate import QUICK_SWEEPS, QualityGate
+from ._methods import register_method
+from ._options import RefineOptions
+from ._warmstart import Proposals
+
+__all__ = ["arm2air", "proposal_order"]
+
+_MIN_GAIN = 0.005          # a topology step that shortens the longest hop by less ends the search
+# Overfly candidates fly this far below the corridor's ceiling (inside the free slabs over the
+# roofs just below it) and are displaced sideways in steps of this share of the span.
+_OVERFLY_BELOW_CEILING_M = 0.3
+_OVERFLY_STEP = 0.06
+
+
+def _candidates(scn: Scenario, proposals: Proposals, prior: np.ndarray, n_lateral: int, route, n_overfly: int = 0):
+    """The warm start's proposals, the prior, its blend with the top proposal, the coarse
+    grid route (``route()``: relays or None; a route of the free-space grid, independent of
+    the start), chains displaced sideways (sin profile, so the ends stay put) by growing
+    fractions of the gateway-target span, alternating sides, and ``n_overfly`` overfly chains:
+    the top proposal raised to the corridor's ceiling, not displaced, then displaced by 6 %,
+    12 %, ... of the span, alternating sides (half the laterals' steps: the free slabs over
+    roofs just below the ceiling are narrow)."""
+    warm = proposals.relays[0]
+    yield from zip(proposals.labels, proposals.relays)
+    if not np.allclose(prior, warm):
+        yield "prior", prior
+        yield "blend 0.5", 0.5 * (warm + prior)
+    if (relays := route()) is not None:
+        yield "coarse grid route", relays
+    axis = scn.target - scn.gateway
+    side = np.array([-axis[1], axis[0], 0.0])
+    norm = np.linalg.norm(side)
+    if norm == 0:
+        return
+    side /= norm
+    s = np.arange(1, scn.relays + 1) / (scn.relays + 1)
+    profile = np.sin(np.pi * s)[:, None] * side[None]
+    span = np.linalg.norm(axis)
+    for k in range(n_lateral):
+        amount = (0.12 + 0.12 * (k // 2)) * span * (1 if k % 2 == 0 else -1)
+        yield f"lateral {amount:+.1f} m", warm + amount * profile
+    ws = scn.workspace
+    ceiling = ws.z_max - min(_OVERFLY_BELOW_CEILING_M, 0.5 * (ws.z_max - ws.z_min))
+    for k in range(n_overfly):
+        amount = _OVERFLY_STEP * ((k + 1) // 2) * span * (1 if k % 2 == 1 else -1)
+        relays = warm + amount * profile
+        relays[:, 2] = ceiling
+        yield f"overfly {amount:+.1f} m", relays
+
+
+def arm2air(ctx: SolveContext) -> Result:
+    """The paper's refinement: warm-started candidates, polish, topology search when short."""
+    opts = ctx.options
+    if opts.topology_steps and opts.topology_backend in EXACT_BACKENDS:
+        # A topology search may follow: the helper process that runs it starts now (once per
+        # process), so that its imports overlap the corridors and the candidates.
+        prestart()
+    if (fail := ctx.no_region_result()) is not None:
+        return fail
+    if ctx.out_of_time("the warm start"):
+        return ctx.result(None)
+    screen = _Screen(ctx)
+    proposals = _in_proposal_order(ctx, ctx.warm_proposals(), screen)
+    warm = proposals.relays[0]
+    # The movement term: from the caller's prior; without one, each candidate's polish is held
+    # near its own start (a hypothesis on the other side of a block is not pulled back across).
+    given = ctx.prior_relays
+    prior = given if given is not None else warm
+    ctx.solver["prior"] = "given" if given is not None else "each candidate's own start"
+
+    def detour(reference_m: float) -> float:
+        with ctx.timed("detour_bound"):
+            return detour_bound(ctx.scenario, reference_m)
+
+    def relaxation(threshold_m: float) -> RelaxationBound:
+        with ctx.timed("relaxation_bound"):
+            return relaxation_bound(ctx.problem, threshold_m)
+
+    graph_checks = RegionGraphChecks(ctx.problem)
+
+    def region_graph(threshold_m: float, sweeps: int) -> RegionGraphBound:
+        with ctx.timed("region_graph_bound"):
+            return graph_checks.check(threshold_m, sweeps=sweeps)
+
+    gate = QualityGate(ctx.scenario, proposals.longest_hop_estimate_m, opts.quality_slack, opts.learned_slack,
+                          detour if opts.detour_bound else None, relaxation if opts.relaxation_bound else None,
+                          region_graph if opts.region_graph_bound else None,
+                          (min(QUICK_SWEEPS, opts.region_graph_sweeps), opts.region_graph_sweeps))
+    best = None
+    tried = repaired = 0
+    routed: list = []
+
+    def route() -> np.ndarray | None:
+        """The coarse grid route's relays, computed once (it costs about 20 ms)."""
+        if not routed:
+            chain = None
+            if not ctx.out_of_time("coarse grid route"):
+                with ctx.timed("coarse_route"):
+                    chain = coarse_chain(ctx.scenario).chain
+            routed.append(None if chain is None else chain[1:-1])
+        return routed[0]
+
+    for label, relays in _candidates(ctx.scenario, proposals, prior, opts.lateral_samples, route,
+                                     opts.overfly_samples):
+        if ctx.out_of_time("candidates"):
+            break
+        assignment, was_repaired = hop_assignment(ctx.problem, ctx.chain(relays))
+        if was_repaired:
+            label, repaired = label + " (repaired)", repaired + 1
+        tried += 1
+        bound = screen.worth_polishing(assignment, best)
+        if bound is None:
+            if best is None or not best.feasible:      # kept if it happens to verify
+                best = better(best, ctx.verify(label + " (unpolished)", relays, relays, assignment))
+        else:
+            # From the cone program's chain (half the IPOPT iterations), the movement measured
+            # from the candidate's own.
+            start = relays if bound.relays is None else bound.relays
+            best = better(best, ctx.polish(label, start, given if given is not None else relays, assignment))
+        # A certified bound may stop at any candidate; the estimate only once every hypothesis
+        # (they come first) is polished or shown unable to beat the best: an estimate above the
+        # optimum would pass the first fair one (val/000: a top-1 hypothesis 3 % short passed
+        # while hypothesis 2 polished to the optimum). The relaxation is solved then too, and
+        # not for the later candidates: they seldom gain, and each relaxation costs 5-20 ms;
+        # the region graph's check goes deep then (a quick one, for each best, took 1-10 ms on
+        # the test maps' search maps).
+        if gate.passed_by(best, learned=tried >= len(proposals.relays), costly=tried == len(proposals.relays)):
+            break
+    ctx.solver["candidates_polished"] = tried - screen.skipped
+    ctx.solver["candidates_screened_out"] = screen.skipped
+    ctx.solver["candidates_repaired"] = repaired
+    ctx.solver["topology_search"] = False
+    if not gate.passed_by(best, costly=False):
+        best = _adjust(ctx, best, screen)      # a few polishes, where a search costs seconds
+    # Not the relaxation again here: solved again for a chain a little better than the one it
+    # missed for, it passed on none of the 3 validation maps where that happened (20-130 ms
+    # each); after a topology step that gains it may pass (5 of the 9 maps searched there).
+    # It is solved here only where no hypothesis gave a feasible chain to solve it for.
+    if not gate.passed_by(best, costly=not gate.relaxation_tried, deep=True) and not ctx.out_of_time("candidates"):
+        ctx.solver["topology_search"] = True
+        # Near the best chain (else the warm start) and the caller's prior, if any. Not the
+        # warm start besides: it is one of the candidates the best chain already stands for
+        # (validation split: the same 30/30 within 1 % without it).
+        bases = [best.chain] if best is not None and best.feasible else [ctx.chain(warm)]
+        if given is not None:
+            bases.append(ctx.chain(given))
+        # A route of its own, from the free-space grid, so that a warm start on the wrong
+        # side of a block does not confine the search to that side.
+        if (relays := route()) is not None:
+            bases.append(ctx.chain(relays))
+        for window, rings in opts.topology_steps:
+            if ctx.out_of_time("topology search"):
+                break
+            allowed = np.zeros_like(ctx.problem.allowed)
+            for base in bases:
+                allowed |= ctx.problem.restrict_near(ctx.corridors, base, window, rings).allowed
+            sub = ctx.problem.with_allowed(allowed, f"near prior/best: window {window}, {rings} ring(s)")
+            options = dict(opts.topology_backend_options)
+            if best is not None and best.feasible and opts.topology_backend in CUTOFF_BACKENDS:
+                # Only a topology that would gain is of interest: where none exists the MILP
+                # says so from its bound, without searching for the best one (Delft: 0.8 s).
+                # Its hops are then no longer than the cutoff, and that prunes regions too.
+                options["cutoff"] = (1 - _MIN_GAIN) * best.metrics.d_max_m
+                sub = reach_pruned(sub, options["cutoff"])
+            sol = ctx.mi(sub, opts.topology_backend, options=options, compact=opts.topology_compact)
+            if sol.relays is None:
+                continue
+            if (bound := screen.worth_polishing(sol.assignment, best)) is None:
+                break           # the neighbourhood's optimum is a topology already polished, or no better
+            label = f"topology search (window {window}, {rings} ring)"
+            found = ctx.polish(label, sol.relays if bound.relays is None else bound.relays,
+                               given if given is not None else sol.relays, sol.assignment)
+            gained = best is None or not best.feasible or (
+                found.feasible and found.metrics.d_max_m < (1 - _MIN_GAIN) * best.metrics.d_max_m)
+            best = better(best, found)
+            if gate.passed_by(best) or not gained:
+                break           # good enough, or the neighbourhood holds nothing better
+    if not ctx.solver["topology_search"]:
+        gate.firm_up(best, opts.adjust_below_share)
+    if ctx.solver["topology_search"] or gate.certified_share(best) < opts.adjust_below_share:
+        best = _adjust(ctx, best, screen)
+    if best is not None:
+        ctx.solver["winner"] = best.label
+        gate.record(ctx.solver, best)
+    return ctx.result(best)
+
+
+class _Screen:
+    """Which assignments are worth a polish, judged by their cone bound (``_assignment_bound``,
+    a few ms against 50-300 ms for a polish): not one polished already, nor one with which no
+    chain stays within reach, nor one with which no chain is shorter in its longest hop than
+    the best verified chain (its polish could not raise the bottleneck; the delay and
+    movement terms weigh far less). ``skipped`` counts the assignments turned away."""
+
+    def __init__(self, ctx: SolveContext):
+        self._ctx = ctx
+        self._bounds: dict[bytes, AssignmentBound] = {}
+        self._polished: set[bytes] = set()
+        self.skipped = 0
+
+    def bound(self, assignment: np.ndarray) -> AssignmentBound:
+        """The assignment's cone bound, computed once."""
+        key = np.asarray(assignment, dtype=np.int64).tobytes()
+        if key not in self._bounds:
+            self._bounds[key] = self._ctx.assignment_bound(assignment)
+        return self._bounds[key]
+
+    def worth_polishing(self, assignment: np.ndarray, best: Candidate | None) -> AssignmentBound | None:
+        """The assignment's bound when it is worth a polish (then counted as polished), else None."""
+        key = np.asarray(assignment, dtype=np.int64).tobytes()
+        bound = None if key in self._polished else self.bound(assignment)
+        d = None if bound is None else bound.longest_hop_m
+        if bound is None or (d is not None and (
+                d > self._ctx.reach_m * (1 + 1e-7)
+                or (best is not None and best.feasible and bound.cannot_beat(best.metrics.d_max_m)))):
+            self.skipped += 1
+            return None
+        self._polished.add(key)
+        return bound
+
+
+def proposal_order(problem: CorridorProblem, chains, probabilities=None, options: RefineOptions | None = None, *,
+                   bound_of: Callable[[np.ndarray], AssignmentBound] | None = None) -> np.ndarray:
+    """Indices of ``chains`` ((K, N+2, 3)) in the order ``arm2air`` polishes a warm start's
+    proposals: ``geometric_order`` with the weights of ``options`` (default ``RefineOptions()``),
+    each chain's cone bound on its ``hop_assignment`` and the start's ``probabilities`` (K,) (or
+    None). ``bound_of``: the bound of an assignment (default: ``assignment_bound``)."""
+    options = RefineOptions() if options is None else options
+    if options.rank_violation_weight is None:
+        return np.arange(len(chains))
+    bounds = None
+    if options.rank_bound_weight:
+        bound_of = bound_of or (lambda assignment: assignment_bound(problem, assignment))
+        found = [bound_of(hop_assignment(problem, c)[0]).longest_hop_m for c in chains]
+        bounds = [np.inf if d is None else d for d in found]
+    return geometric_order(problem, chains, options.rank_violation_weight, bounds=bounds,
+                           bound_weight=options.rank_bound_weight, probabilities=probabilities,
+                           surprise_weight=options.rank_surprise_weight)
+
+
+def _in_proposal_order(ctx: SolveContext, proposals: Proposals, screen: _Screen) -> Proposals:
+    """The proposals, most promising first by ``proposal_order`` (the start's own rank breaks
+    ties); ``solver["proposal_order"]`` lists their indices in the start's rank."""
+    if ctx.options.rank_violation_weight is None or len(proposals.relays) < 2:
+        return proposals
+    order = proposal_order(ctx.problem, [ctx.chain(r) for r in proposals.relays], proposals.probabilities,
+                           ctx.options, bound_of=screen.bound)
+    ctx.solver["proposal_order"] = [int(i) for i in order]
+    return replace(proposals, relays=proposals.relays[order], labels=tuple(proposals.labels[i] for i in order),
+                   probabilities=None if proposals.probabilities is None else proposals.probabilities[order])
+
+
+def _adjust(ctx: SolveContext, best: Candidate | None, screen: _Screen) -> Candidate | None:
+    """Endpoint adjustment: re-assign each hop to the region that now holds it with the most
+    room and polish again, while the assignment changes and the chain improves."""
+    if best is None or not best.feasible:
+        return best
+    for _ in range(ctx.options.adjust_rounds):
+        if ctx.out_of_time("endpoint adjustment"):
+            break
+        assignment = infer_assignment(ctx.problem, best.chain)
+        if assignment is None or (best.assignment is not None and np.array_equal(assignment, best.assignment)):
+            break
+        if (bound := screen.worth_polishing(assignment, best)) is None:
+            break
+        cand = ctx.polish(best.label + " + adjusted", best.relays if bound.relays is None else bound.relays,
+                          best.prior if best.prior is not None else best.relays, assignment)
+        if better(best, cand) is best:
+            break
+        best = cand
+    return best
+
+
+register_method("arm2air", arm2air)
