@@ -1,5 +1,8 @@
 """Where scenarios come from: the generated city families and their splits, and the
 CityJSON importer with the shipped real cities (``data/cityjson``).
+
+An importer only reads its format into buildings in metres; the site layer (``_site``)
+does the rest for every format: crop, local frame, altitude corridor, endpoints, Provenance.
 """
 
 from ._cityjson import CityJSONWarning, import_cityjson, shipped_city

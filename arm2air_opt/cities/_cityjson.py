@@ -9,28 +9,16 @@ requested ``lod`` is used when present, else the one with the highest LoD. Solid
 MultiSolid, CompositeSolid, MultiSurface and CompositeSurface geometries are read; other
 types (points, lines, template instances) are ignored.
 
-Each part becomes the *convex hull* of its vertices. The hull contains the part, so it is
-conservative for line of sight: every segment that the real building blocks is blocked by
-the hull as well (a hull may block more: courtyards, L-shaped footprints and the space under
-a gable become solid). A chain with line of sight among the hulls has it in the real city.
-Parts whose vertices span no volume (flat surfaces, fewer than 4 points) are skipped and
-reported in one :class:`CityJSONWarning` with their count and first ids.
+Each part is handed to the site layer (:mod:`._site`) as its vertices and becomes their
+convex hull there (conservative for line of sight). Parts whose vertices span no volume (flat
+surfaces, fewer than 4 points) are skipped and reported in one :class:`CityJSONWarning` with
+their count and first ids.
 
 Coordinates. Vertices are read as ``int * transform.scale + transform.translate`` (or as
 they are, without a ``transform``), in the file's CRS and units (metres for the Dutch
-files). They are then shifted to a local frame: the workspace's minimum horizontal corner
-becomes (0, 0) and the lowest building vertex z = 0. The source point that became the local
-origin is recorded in ``Provenance(family="cityjson", source=<file name>, origin=...)``.
-
-Endpoints, when not given, are chosen deterministically: along the workspace's longer
-horizontal axis, on both sides of its centre, about ``min(0.8 L, 0.6 (N+1) r_max)`` apart
-(so that N relays can bridge them), the gateway at ``z_min`` and the target mid-corridor.
-Offsets along the axis (both points together) and sideways (each on its own) are searched on
-a grid, least offset first, for a pair with both points clear of every building by
-``d_safe`` and by the line-of-sight clearance; a pair whose straight segment is blocked is
-preferred, so that the problem is not trivial. Given endpoints closer to a building than the
-clearance (``CLEARANCE_PER_RANGE * r_max``, 0.25 m at 13.5 m) are refused, naming the endpoint,
-the building and the clearance: no hop could leave them.
+files). The crop, the shift to a local frame (recorded as
+``Provenance(family="cityjson", source=<file name>, origin=...)``), the altitude corridor and
+the endpoints are the site layer's, shared by every importer: see its docstring.
 """
 
 from __future__ import annotations
@@ -43,9 +31,8 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import ScenarioError
-from ..scene._channel import ChannelModel
-from ..scene._geometry import Building, ConvexPolytope, ObstacleSet, segments_blocked
-from ..scene._scenario import CLEARANCE_PER_RANGE, Provenance, Scenario, Workspace
+from ..scene._scenario import Scenario
+from ._site import site_options, site_scenario, spans_volume
 
 __all__ = ["CityJSONWarning", "import_cityjson", "shipped_city"]
 
@@ -53,11 +40,6 @@ _VERSIONS = ("1.0", "1.1", "2.0")
 # Nesting levels of ``boundaries`` down to the vertex indices, per geometry type.
 _DEPTH = {"MultiSurface": 3, "CompositeSurface": 3, "Solid": 4, "MultiSolid": 5, "CompositeSolid": 5}
 _SHIPPED = {"delft": "delft.json", "rotterdam": "rotterdam_subset.json", "denhaag": "DH_01_subs.city.json"}
-_DEFAULT_Z_MIN_M = 3.0
-_MIN_CORRIDOR_M = 3.0
-_TOP_MARGIN_M = 5.0
-_SEARCH_STEPS = 41  # grid values per axis of the endpoint search (odd: includes offset 0)
-_PAIRS_PER_TEST = 4096  # endpoint pairs tested at once for a blocked straight line
 _WARN_IDS = 5
 
 Parts = list[tuple[str, np.ndarray]]  # (city object id, its vertices (k, 3)) per part
@@ -109,13 +91,9 @@ def import_cityjson(
             target inside a building or within the clearance of one names the building.
     """
     path = Path(path)
-    relays = v.integer(relays, "relays", minimum=1)
-    r_max = v.positive(r_max, "r_max")
-    d_safe = v.non_negative(d_safe, "d_safe")
-    if (gateway is None) != (target is None):
-        missing = "gateway" if gateway is None else "target"
-        raise ScenarioError(missing, None, "give both gateway and target, or neither")
-    rect = _crop_rect(crop)
+    options = site_options(
+        gateway=gateway, target=target, crop=crop, relays=relays, r_max=r_max, d_safe=d_safe, altitude=altitude
+    )
     wanted_lod = None if lod is None else _lod_value(lod, "lod")
 
     doc = _read_document(path)
@@ -132,43 +110,8 @@ def import_cityjson(
         )
     if not raw:
         raise ScenarioError("CityObjects", path.name, "contains no Building or BuildingPart with a solid geometry")
-    if rect is not None:
-        raw = [(name, parts) for name, parts in raw if _meets(parts, rect)]
-        if not raw:
-            raise ScenarioError("crop", rect.tolist(), "keeps no building")
-
-    pts = np.vstack([p for _, parts in raw for _, p in parts])
-    lo_xy = rect[:2] if rect is not None else pts[:, :2].min(axis=0)
-    hi_xy = rect[2:] if rect is not None else pts[:, :2].max(axis=0)
-    origin = np.array([lo_xy[0], lo_xy[1], pts[:, 2].min()])
-    buildings = tuple(
-        Building(tuple(ConvexPolytope(p - origin) for _, p in parts), name=name) for name, parts in raw
-    )
-    tops = np.array([b.height for b in buildings])
-    z_min, z_max = _altitude(altitude, tops)
-    workspace = Workspace(
-        min=np.zeros(3),
-        max=[hi_xy[0] - lo_xy[0], hi_xy[1] - lo_xy[1], max(tops.max(), z_max) + _TOP_MARGIN_M],
-        z_min=z_min,
-        z_max=z_max,
-    )
-    if gateway is None:
-        obstacles = ObstacleSet.from_buildings(buildings)
-        keep = max(d_safe, CLEARANCE_PER_RANGE * r_max)  # the clearance Scenario will require
-        gateway, target = _choose_endpoints(workspace, obstacles, relays, r_max, keep)
-    return Scenario(
-        gateway=gateway,
-        target=target,
-        buildings=buildings,
-        workspace=workspace,
-        relays=relays,
-        r_max=r_max,
-        d_safe=d_safe,
-        channel=ChannelModel.paper(r_max_m=r_max),
-        provenance=Provenance(
-            family="cityjson", source=path.name, origin=tuple(origin.tolist()), scale_h=1.0, scale_v=1.0
-        ),
-    )
+    pieces = [(name, [p for _, p in parts]) for name, parts in raw]
+    return site_scenario(pieces, options, family="cityjson", source=path.name)
 
 
 # --- reading ------------------------------------------------------------------------------
@@ -288,85 +231,10 @@ def _drop_degenerate(raw: list[tuple[str, Parts]]) -> tuple[list[tuple[str, Part
     for name, parts in raw:
         good = []
         for key, pts in parts:
-            try:
-                ConvexPolytope(pts - pts.min(axis=0))
+            if spans_volume(pts):
                 good.append((key, pts))
-            except ScenarioError:
+            else:
                 dropped.append(key)
         if good:
             kept.append((name, good))
     return kept, dropped
-
-
-# --- options --------------------------------------------------------------------------------
-
-
-def _crop_rect(crop) -> np.ndarray | None:
-    if crop is None:
-        return None
-    rect = v.array(crop, "crop", (4,))
-    if rect[0] >= rect[2] or rect[1] >= rect[3]:
-        raise ScenarioError("crop", rect.tolist(), "needs xmin < xmax and ymin < ymax")
-    return rect
-
-
-def _meets(parts: Parts, rect: np.ndarray) -> bool:
-    """Does the horizontal bounding box of the building meet the rectangle (closed)?"""
-    pts = np.vstack([p for _, p in parts])
-    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
-    return bool(np.all(lo <= rect[2:]) and np.all(hi >= rect[:2]))
-
-
-def _altitude(altitude, tops: np.ndarray) -> tuple[float, float]:
-    if altitude is not None:
-        z_min, z_max = v.array(altitude, "altitude", (2,))
-        return float(z_min), float(z_max)
-    z_min = _DEFAULT_Z_MIN_M
-    return z_min, max(float(np.percentile(tops, 75)), z_min + _MIN_CORRIDOR_M)
-
-
-# --- endpoints --------------------------------------------------------------------------------
-
-
-def _choose_endpoints(ws: Workspace, obstacles: ObstacleSet, relays: int, r_max: float, keep_m: float):
-    """A deterministic (gateway, target) pair at least ``keep_m`` from every building;
-    blocked if possible.
-
-    Both points move together along the longer axis ``u`` (offset ``du``) and each on its own
-    across it (``dw_g``, ``dw_t``, at most half the separation apart); pairs with the least
-    total offset come first.
-    """
-    size = ws.size[:2]
-    u = int(np.argmax(size))
-    w = 1 - u
-    sep = min(0.8 * size[u], 0.6 * (relays + 1) * r_max)
-    reach_u = (size[u] - sep) / 2 - min(keep_m, 0.05 * size[u])
-    reach_w = size[w] / 2 - min(keep_m, 0.25 * size[w])
-    du = np.linspace(-reach_u, reach_u, _SEARCH_STEPS)
-    dw = np.linspace(-reach_w, reach_w, _SEARCH_STEPS)
-
-    def grid(shift_u: float, z: float) -> np.ndarray:  # (steps, steps, 3): [i_u, i_w]
-        pts = np.empty((len(du), len(dw), 3))
-        pts[..., u] = (ws.min[u] + ws.max[u]) / 2 + shift_u + du[:, None]
-        pts[..., w] = (ws.min[w] + ws.max[w]) / 2 + dw[None, :]
-        pts[..., 2] = z
-        return pts
-
-    g = grid(-sep / 2, ws.z_min)
-    t = grid(sep / 2, (ws.z_min + ws.z_max) / 2)
-    g_ok = (obstacles.building_containing(g.reshape(-1, 3), grow=keep_m) < 0).reshape(g.shape[:2])
-    t_ok = (obstacles.building_containing(t.reshape(-1, 3), grow=keep_m) < 0).reshape(t.shape[:2])
-    ok = g_ok[:, :, None] & t_ok[:, None, :] & (np.abs(dw[:, None] - dw[None, :]) <= sep / 2)[None]
-    i_u, i_g, i_t = np.nonzero(ok)
-    if len(i_u) == 0:
-        raise ScenarioError(
-            "gateway", None, "found no gateway/target pair clear of the buildings; give them explicitly"
-        )
-    order = np.argsort(du[i_u] ** 2 + dw[i_g] ** 2 + dw[i_t] ** 2, kind="stable")
-    starts, ends = g[i_u[order], i_g[order]], t[i_u[order], i_t[order]]
-    for lo in range(0, len(order), _PAIRS_PER_TEST):  # the first blocked pair, if any
-        chunk = slice(lo, lo + _PAIRS_PER_TEST)
-        blocked, _ = segments_blocked(starts[chunk], ends[chunk], obstacles)
-        if len(blocked):
-            return starts[lo + blocked.min()], ends[lo + blocked.min()]
-    return starts[0], ends[0]
