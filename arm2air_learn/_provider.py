@@ -57,8 +57,8 @@ def load_source_library(path=None) -> AlignedPriorStart:
 
 @contextmanager
 def _one_thread():
-    """One torch thread for a single small forward pass: with two threads on a loaded
-    two-core machine one call took 543 ms against 5.6 ms with one. Restored afterwards."""
+    """One torch thread for a single small forward pass, which more threads only slow down on a
+    loaded machine (``python -m studies.bench_warmstart`` times the call). Restored afterwards."""
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

@@ -3,17 +3,17 @@
 Three kinds:
 
 - ``geometric`` (target adaptation): a feasible LoS chain near the coarse grid path, the
-  NLP polish of the coarse chain (``solve(method="nlp", warm_start=CoarseChainStart())``,
-  ~50 ms), falling back to the full pipeline from the same start when that fails.
+  NLP polish of the coarse chain (``solve(method="nlp", warm_start=CoarseChainStart())``),
+  falling back to the full pipeline from the same start when that fails.
 - ``communication`` (communication fine-tuning, and the held-out evaluation): the
   bottleneck-optimal chain of the corridor model (``solve(method="micp")``). Where the solve
   ends at its time limit with an incumbent, not a certified optimum, it is solved once more
   with ``_RETRY_FACTOR`` times the limit; an entry cached uncertified without that retry is
   solved again. The record says whether it is certified (``certified``) and ``retried``.
 - ``pipeline`` (the hypotheses' training): the full refinement from the coarse start
-  (``solve(method="arm2air", warm_start=CoarseChainStart())``), about 2 s a map; on the test
-  maps it reaches the certified corridor optimum within 0.01 %, so it stands in for
-  ``communication`` where many teachers are needed.
+  (``solve(method="arm2air", warm_start=CoarseChainStart())``): far cheaper than
+  ``communication`` and nearly as good on the test maps (each teacher's ``info`` records
+  its solve time and bottleneck), so it stands in for it where many teachers are needed.
 
 Only chains that the exact verifier passes become teachers; a map without one is recorded
 as such (so it is not solved again) and left out.

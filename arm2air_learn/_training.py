@@ -26,11 +26,9 @@ arm motion m in arm scene s:
   anchors to place the chain. With ``prior="same-motion"`` it is this motion's start
   configuration (waypoint 0; for waypoint 0 itself, its last), close to the answer, which
   teaches the model to carry the skeleton tokens over to the queries. ``"mixed"`` (the
-  default) draws one of the two per sample. Measured (the encoder's output spread over 16
-  validation maps, which starts at 0.10): every variant first collapses to an
-  input-independent mean chain (0.004 after 50 steps); same-motion recovers fastest (0.06
-  after 300 steps), other-motion slowest (0.006 after 300), so pretraining must run well past
-  the collapse;
+  default) draws one of the two per sample. Every variant first collapses to an
+  input-independent mean chain and same-motion recovers from it fastest, so pretraining must
+  run well past the collapse (``python -m studies.bench_encoder_spread CKPT`` measures it);
 - teacher: this configuration's skeleton resampled by arc length to N+2 nodes, its N
   interior nodes (N = ``relays``, 7 by default).
 

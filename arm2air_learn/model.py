@@ -51,9 +51,10 @@ _TYPE_GLOBAL, _TYPE_POINT, _TYPE_SKELETON, _TYPE_QUERY = range(4)
 
 @dataclass(frozen=True)
 class TransferConfig:
-    """Sizes of the platform. The defaults give 1.40 M parameters (the paper: about 1.38 M),
-    and 0.149 M trainable in LoRA adaptation (rank 12 on both feed-forward linears of 8
-    layers, plus the relay queries, the head of K = ``hypotheses`` chains and the score head)."""
+    """Sizes of the platform. The defaults come close to the paper's size (about 1.38 M
+    parameters); in LoRA adaptation the trainable part is rank 12 on both feed-forward linears
+    of 8 layers, plus the relay queries, the head of K = ``hypotheses`` chains and the score
+    head. ``python -m arm2air_learn.model`` prints both counts."""
 
     d_model: int = 112
     heads: int = 8
@@ -143,8 +144,8 @@ class TransferPlatform(nn.Module):
         self.head = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 3 * c.hypotheses))
         # K ranking logits and the log ratio of the optimum's longest hop to the straight-line
         # bound, from the global token and the mean of the relay queries' outputs: the queries
-        # carry the chain the model places (the global token alone was never trained in
-        # pretraining, and gave a constant estimate through a frozen backbone).
+        # carry the chain the model places (pretraining does not train the global token, so
+        # through a frozen backbone it alone gives a constant estimate).
         self.score_head = nn.Sequential(nn.Linear(2 * d, d // 2), nn.GELU(), nn.Linear(d // 2, c.hypotheses + 1))
         # The head predicts an offset from the evenly spaced start-goal chain; a near-zero
         # last layer makes an untrained model propose that chain instead of a clump at the
@@ -199,7 +200,7 @@ class TransferPlatform(nn.Module):
             torch.ones(b, 1, dtype=torch.bool, device=dev), keep_pts, keep_skel, batch.relay_valid,
         ], dim=1)                                                               # (B, T)
         # Without a mask where nothing is masked (a single scenario, as in propose): the mask
-        # check's first call imports torch's symbolic-shapes module (0.6 s in a fresh process).
+        # check's first call imports torch's symbolic-shapes module, slow in a fresh process.
         h = self.encoder(tokens, src_key_padding_mask=None if bool(keep.all()) else ~keep)   # (B, T, d)
         k = c.hypotheses
         offset = 2.0 * torch.tanh(self.head(h[:, -nb:]))                        # (B, Nb, 3K)

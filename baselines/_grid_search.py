@@ -47,14 +47,14 @@ What the papers leave open, written down:
   become underconsistent on a static map, so that branch of UpdateVertex does not arise.
 - Deadline: the search runs in chunks of ``CHECK_EVERY`` expansions and looks at the clock
   between chunks; past the deadline it stops with a timeout (no path).
-- The kernel is compiled (or loaded from numba's on-disk cache, ~0.3 s) when this module is
+- The kernel is compiled (or loaded from numba's on-disk cache) when this module is
   imported, which ``solve`` does before its clock starts: no method's runtime includes it.
 - Speed: the search kernel is compiled with numba when it is installed (the ``baselines``
   extra); without it the same source runs as plain Python on lists, with identical paths and
-  counts, ~30x slower (about 1.5x a plain ``heapq`` implementation). Compiled, a 3D Dijkstra
-  expansion costs ~0.3-0.5 us, on par with scipy's csgraph Dijkstra, which neither stops at
-  the goal nor counts expansions, nor has A*; rustworkx's A* and visitor-counted Dijkstra call
-  back into Python per node or edge. ``python -m studies.bench_grid_search`` measures them.
+  counts, only slower. Compiled, it is on par with scipy's csgraph Dijkstra, which neither
+  stops at the goal nor counts expansions, nor has A*; rustworkx's A* and visitor-counted
+  Dijkstra call back into Python per node or edge. ``python -m studies.bench_grid_search``
+  measures them.
 """
 
 from __future__ import annotations
@@ -219,7 +219,7 @@ def _search(mode, free, nx, ny, nz, xs, ys, zs, sx, sy, sz, planar, off_i, off_j
     Returns _RUNNING (budget spent), _FOUND, _NO_PATH or _FULL (the heap arrays must grow).
     Resumable: all state lives in the arrays. ``nbr``/``nbr_cost``: scratch for one node's
     successors, so that the relaxation below is written once (array-passing helper calls in
-    this loop cost numba reference counting per call: ~10x slower)."""
+    this loop would cost numba reference counting per call)."""
     size = state[0]
     expanded = state[1]
     stale = state[2]
@@ -452,7 +452,7 @@ class _Run:
         xs, ys, zs = (np.ascontiguousarray(a, dtype=float) for a in self.axes)
         ax, ay, az = (float(c) for c in anchor)
         plain = search is not _search
-        if plain:  # Python lists index ~10x faster than numpy arrays from plain Python
+        if plain:  # plain Python indexes lists far faster than numpy arrays
             (free, off_i, off_j, off_k, off_cost, src_cells, src_costs, sink_cells, sink_costs, g, rhs, parent,
              closed, hk1, hk2, hnode, nbr, nbr_cost, xs, ys, zs, state) = (
                 a.tolist() for a in (free, off_i, off_j, off_k, off_cost, src_cells, src_costs, sink_cells,
@@ -514,8 +514,9 @@ def grid_search(grid: ao.FreeGrid, start, goal, algorithm: str, *, time_limit: f
     backward search from ``goal`` and greedy extraction from ``start``) on ``grid`` from the
     point ``start`` to the point ``goal`` (see the module docstring). ``time_limit`` (s) and
     ``max_expansions`` end it early with no path (``timed_out`` says so). ``kernel``:
-    ``"numba"`` (needs numba), ``"python"`` (the same kernel uncompiled: same results,
-    ~100x slower) or ``"auto"`` (numba when installed)."""
+    ``"numba"`` (needs numba), ``"python"`` (the same kernel uncompiled: same results, much
+    slower; ``python -m studies.bench_grid_search`` measures both) or ``"auto"`` (numba when
+    installed)."""
     if algorithm not in _MODES:
         raise ao.InputError("algorithm", algorithm, f"must be one of {list(SEARCHES)}")
     if kernel not in ("auto", "numba", "python"):

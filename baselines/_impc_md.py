@@ -1,139 +1,62 @@
-"""IMPC-MD (Chen, Wang, Li, Guo 2025, arXiv 2507.21772, "Multi-UAV deployment in
-obstacle-cluttered environments with LOS connectivity") as a method of ``solve()``.
+"""IMPC-MD as a method of ``solve()``: Chen, Wang, Li and Guo (2025), "Multi-UAV deployment in
+obstacle-cluttered environments with LOS connectivity", arXiv 2507.21772. What the paper leaves
+open follows the authors' code (github.com/CYDXYYJ/IMPC-MD) except for the differences below.
 
-Two stages, as in the paper (the topology in ``_impc_topology``, the per-relay program in
-``_impc_mpc``, the link regions, staging, the formation run and the method here):
-
-1. **Topology: minimum-edge RRT*** (``min_edge_topology``). A tree grown in the free space
-   whose cost is the pair (edge count, length), compared lexicographically, so it finds the
-   chain of way nodes from the gateway to the target with the fewest edges, ties broken by
-   length. Every edge keeps range (at most r_max) and line of sight. Where the fewest-edge
-   chain has fewer than N+1 edges, the N relays are spread over it with
-   ``ao.spread_hops``: each extra relay goes to the edge whose pieces are longest, and the
-   points sit evenly on their edge. Where it needs more than N+1 edges, the map is reported
+1. Topology (``min_edge_topology``, ``_impc_topology``): an RRT* whose cost is the pair (edge
+   count, length), compared lexicographically, finds the fewest-edge chain of way nodes from
+   the gateway to the target, each edge within range and line of sight. With fewer than N+1
+   edges, ``ao.spread_hops`` spreads the N relays over it: their goals. With more, the map is
    infeasible for this method.
-2. **Distributed MPC** (``RelayMPC``). The relays start staged at the gateway. At every step,
-   each relay solves its own small convex program from its neighbours' last predicted
-   trajectories. All relays solve at once and then move together (synchronous, as the
-   authors' process pool does). The program has double-integrator motion with bounded
-   velocity and acceleration and a zero terminal velocity. It keeps separation from every
-   other relay through buffered Voronoi half-spaces of the previous predictions. It keeps
-   line of sight to each linked neighbour through a convex free region that both must lie
-   in, and range to each linked neighbour through a ball that both must lie in. Its
-   objective tracks the relay's way point plus a motion penalty. The run ends when the
-   formation settles or the step cap or the time limit is reached.
+2. Distributed MPC (``RelayMPC``, ``_impc_mpc``): from a staging grid at the gateway
+   (``staged_positions``), at every step each relay solves its own convex program from its
+   neighbours' previous predictions, then all move together (synchronous, as the authors'
+   process pool). The program: double-integrator motion with Euclidean velocity and
+   acceleration bounds and zero terminal velocity; separation by buffered Voronoi half-spaces
+   (1.02 d_safe); line of sight to each linked neighbour through a convex free region both ends
+   lie in, cut fresh per link and step as the authors do (not taken from ``ctx.corridors``: a
+   hop with line of sight need not lie in one of its boxes, so fixed regions could make the
+   planned formation unreachable); range through the authors' shared ball (``get_circle``);
+   an objective that tracks the relay's tractive point (the farthest point of its route its
+   plan's end sees), plus the authors' motion penalty and the control effort. The run ends
+   when the formation settles, after ``max_steps``, or at the time limit.
 
-Details the paper leaves open. Each follows the authors' code (github.com/CYDXYYJ/IMPC-MD,
-scripts/RRT.py, agent/uav.py, safe_zone.py, distance_constraints.py, inter_avoidance.py,
-SET.py) unless the item says otherwise:
+The Result is IMPC-MD's own settled formation, verified exactly: the paper compares the
+methods' own placements and does not say one refinement was applied to all of them. Its
+``ctx.polish`` is recorded in ``ctx.solver["polished"]``, never as the Result. Options and
+records: ``impc_md``.
 
-- RRT*: the tree is rooted at the target and grows toward the gateway (the authors root
-  each tree at a target and grow it toward the existing network). The step is r_max / 2
-  (``expand_dis = r_c / 2``), taken in full toward each sample. The neighbourhood radius is
-  r_max, so an edge may be as long as the range. With no path yet, the goal is sampled 15 %
-  of the time. Once a path exists, samples come from the informed ellipsoid of the best
-  path's length. Both parent choice and rewiring use the lexicographic (edges, length) cost.
-  Unlike the authors' code, a rewire passes its change on to the subtree, and every node
-  that sees the gateway stays a candidate end, so the best chain reflects later rewires.
-  Edges are checked with ``ao.PlannerValidity`` against the buildings grown by the
-  clearance of the free regions, the scenario's ``clearance_m`` plus ``ao.SOLVER_PAD_M``
-  (0.25 m on the paper's maps; the authors use a 5 m buffer at a 150 m range). Defaults are 3000 iterations or 5 s (at most a quarter of the time limit),
-  whichever ends first. The authors use 1000 iterations or 0.4 s on a map about half as
-  wide in ranges. On the test maps, 1500 iterations sometimes left one edge more than 3000
-  did. ``topology_iterations`` and ``topology_time_s`` change them.
-- MPC constants: horizon K = 11, step dt = 0.5 s. The authors' v_max = 15 m/s and
-  a_max = 3 m/s^2 belong to a 150 m range. We scale them by r_max / 150 (v_max = 0.1 r_max
-  per s, a_max = 0.02 r_max per s^2, i.e. 1.35 m/s and 0.27 m/s^2 at 13.5 m), so each step
-  moves a relay the same fraction of the range as in their runs. Motion is the exact
-  zero-order-hold double integrator, where the authors' code has a bilinear transform.
-  Velocity and acceleration bounds are Euclidean norms, as in the authors' code.
-- Objective (in metres): Q * sum over k >= k0 of ||p_k - w||^2 (the authors' Searcher
-  term) plus sum over k of (k / K)^2 ||p_k - p_{k-1}||^2 (their motion penalty
-  ``Delta_P``) plus 1.0 * sum over k of ||u_k||^2 (the control effort). Q is 400 when the
-  predicted end lies within 20 scaled metres (20 r_max / 150) of the relay's goal, else
-  800 / (distance in scaled metres), as in their code. The first tracked step k0 follows
-  their ``cost_index``: only the last step until the previous plan reaches the goal, then
-  every step from its arrival on. The tracked point w is the authors' tractive point: the
-  farthest point of the relay's route that the end of its predicted trajectory sees, never
-  a point before one it already tracked unless that one is hidden now (then the last
-  earlier point in sight, as in their code). The route is the topology polyline from the
-  gateway to the relay's goal, with a point every r_max / 20. The authors use the path's
-  nodes only, but a relay pushed off a node by a neighbour parked there must still see
-  ahead. Every relay tracks its own goal, the topology position assigned to it. In the
-  authors' code only the UAV bound for a target does this, and relays in between follow
-  their neighbours' mean. Here all N relays have fixed goals, so a relay would have to pass
-  those parked at the goals before its own, and in a narrow street the separation rows
-  then lock the formation. So a relay's tracked point lies no farther along the route than
-  the projection of the relay ahead of it in the chain, until that relay reaches its goal.
-  The relays then leave in chain order, the last one first, and none overtakes another.
-  (A cap 2 d behind the relay ahead locked one map's formation at a corner: the leader
-  waited for line of sight to its follower, and the follower waited behind it.) This takes
-  the place of the authors' deadlock escape (below).
-- Separation: the authors' buffered Voronoi half-space. For relay i and each other relay j
-  at each step k: a.p_k >= a.(q_i + q_j) / 2 + d / 2, with a the unit vector from q_j to
-  q_i, where q are the previous predictions and d = 1.02 d_safe. Each relay keeps its own
-  half, so together they stay d apart. The gateway and the target do not move, so the
-  relay keeps the full d from them alone. The authors' deadlock escape (the warning band
-  and rho / eta rotation of MBVC-WB) is left out. Relays here travel one route in one
-  direction, in order (above).
-- Line of sight: as in the authors' code, a fresh convex region for each link at each
-  horizon step. It holds both ends' previous predictions at steps k and k+1, or the
-  tractive point after the last step, and is cut off from each building near the link by
-  one separating plane. Buildings are taken nearest first and skipped when an earlier
-  plane already puts them wholly outside. Where the hull meets a building, the step k+1
-  points are pulled back toward step k by bisection (8 rounds), as in their code. Both
-  ends must keep their predicted step-k positions in the region, so the segment between
-  them misses every building. Where the authors fit an SVM (max-margin) plane, each plane
-  here comes from the separating-axis test over the building's face normals, edge-by-edge
-  cross products and point-vertex directions. It sits at the building's support plane
-  plus min(0.25 m, the gap), which leaves the relays more room than a max-margin plane
-  and never lets a relay closer to a building than 0.25 m or than it already is. Only buildings a link can reach within the horizon (v_max K dt of its ends) get
-  a plane, and at most 8 per region, the nearest (no region on the test maps needed more
-  than 5). The fixed free boxes of ``ctx.corridors`` are not used: a hop with line of
-  sight need not lie in one of those boxes, so regions fixed in advance could make the
-  planned formation unreachable. On the 19 maps of ``studies.bench_impc_md``, 33 of the
-  152 hops of the planned chains lie in no single box, and 18 of the 19 chains have such a
-  hop.
-- Range: the authors' shared ball. For two relays, both predicted step-k positions must lie
-  in one ball of radius r_max / 2 around a centre moved toward their next positions, as in
-  their ``get_circle``. That keeps the link in range although both move at once. For a
-  link to the gateway or the target, which do not move, the relay keeps its distance to
-  that end at or below r_max directly.
-- Links: the chain is gateway - relay 1 - ... - relay N - target. The last link begins once
-  relay N comes within range and sight of the target, and holds from then on.
-- Staging: the authors' square grid at the gateway. Relay i goes to g + s (i mod m,
-  floor(i / m), 0) for i = 1..N, with m = ceil(sqrt(N + 1)); the gateway holds cell 0.
-  The spacing s is 1.2 d_safe, against the authors' 10 m at a 4 m robot size. The first of
-  the eight orientations (+-x by +-y, then vertical grids) whose cells are valid, separated
-  and in sight of their chain neighbours is used. The altitude of g is clamped into the
-  corridor. The cells go to the relays in the order of their projection on the first
-  topology edge, relay N the farthest along it. With the authors' index order, relays bound
-  far started behind relays bound near, and on one map the two groups locked each other
-  near the gateway.
-- Hard constraints, kept always solvable. Each step's separation, region and range rows
-  share one slack per kind with an exact L1 penalty of 1e5, which is zero whenever the
-  hard program is feasible (the authors' program has hard constraints and stops when one
-  cannot be met). A step whose solve still fails keeps the relay's shifted previous plan.
-- End: the run stops once every relay's predicted trajectory spans less than
-  ``settle_tol_m`` (default 1e-3 r_max; the authors stop at 1e-2 m in a 150 m range), or
-  after ``max_steps`` steps (default 500, or 250 s of flight), or at the time limit.
+Differences from the paper / the authors' code (what; why):
 
-Result. The paper's communication table compares IMPC-MD's own placement with the other
-methods' placements. It does not say that the same refinement NLP was applied to all of
-them. So the Result is IMPC-MD's own settled formation, as verified exactly.
-``ctx.polish`` of that formation is also run. It is the framework's refinement NLP, with
-its movement term anchored at the formation itself, so no other method's prior enters it.
-Its metrics are recorded only in ``ctx.solver["polished"]``, so that a study can show both.
-Move is measured from the caller's prior when there is one. ``polish=False`` in
-``method_options`` skips the polish.
+- RRT* rewires update the subtree, and every node that sees the gateway stays a candidate end:
+  the best chain then reflects later rewires.
+- RRT* budget 3000 iterations or 5 s (at most a quarter of the time limit; the authors: 1000 or
+  0.4 s): a smaller budget leaves an extra edge on some test maps.
+- Buildings grown by ``clearance_m`` plus ``ao.SOLVER_PAD_M`` (the authors: 5 m at a 150 m
+  range): the free regions' margin, so the formation keeps the clearance the verifier demands.
+- v_max, a_max: the authors' 15 m/s and 3 m/s^2 scaled by r_max / 150 m, so each step moves a
+  relay the same fraction of the range as in their runs.
+- Motion: the exact zero-order-hold double integrator, not the authors' bilinear transform.
+- Route points every r_max / 20, not the path's nodes only: a relay pushed off a node by a
+  neighbour parked there must still see ahead.
+- Every relay tracks its own goal (the authors: only the one bound for a target; the others
+  follow their neighbours' mean): here all N relays have fixed goals.
+- A relay's tractive point stays behind the relay ahead until that one reaches its goal, so
+  relays leave in chain order and none overtakes; in place of the authors' deadlock escape
+  (MBVC-WB's warning band and rho / eta rotation): passing relays parked at their goals locks
+  the formation in a narrow street.
+- Region planes from the separating-axis test at the building's support plane plus
+  min(clearance, gap), not an SVM max-margin plane: more room for the relays, never closer to
+  a building than the clearance or than they are.
+- Staging pitch 1.2 d_safe (the authors: 10 m at a 4 m robot); cells go to the relays in the
+  order of their projection on the first topology edge, not by index: no relay starts behind
+  one bound for a nearer goal.
+- Soft constraints: one slack per kind and step with an exact L1 penalty, zero whenever the hard
+  program is feasible, and a failed solve keeps the shifted previous plan (the authors stop
+  when a constraint cannot be met): the run always goes on.
+- Settled when every prediction spans less than 1e-3 r_max (the authors: 1e-2 m at a 150 m
+  range): a tolerance relative to the range.
 
-``ctx.solver`` records: ``topology_edges``, ``topology_length_m``, ``topology_nodes``,
-``rrt_iterations``, ``rrt_tree_nodes``, ``mpc_steps``, ``settled``, ``mpc_step_s`` (the wall
-time of each step's N solves), ``mpc_solve_failures``, ``mpc_inaccurate_solves``
-(Clarabel's "optimal_inaccurate", taken as they are), ``target_link_step``,
-``relays_at_goal``, ``max_slack``, ``los_planes_dropped``, ``topology_chain`` (the metrics
-of the relays placed exactly at their goals), ``formation_time_s`` (the method's runtime up
-to its verified formation, before the polish) and ``polished``.
+The evidence behind several of these: ``docs/decisions.md`` (Baselines).
 """
 
 from __future__ import annotations
@@ -245,7 +168,13 @@ def _link_regions(now_i, next_i, now_j, next_j, origin, parts: _Parts, settings:
     """The region rows of one link at every horizon step: ``now_*``, ``next_*`` (K, 3) are
     the two ends' previous predictions at steps k and k+1, ``origin`` (2, 3) their positions
     now. Returns a (K, F, 3) and b (K, F) (unused rows 0 . x <= 1) and how many planes did
-    not fit."""
+    not fit.
+
+    At each step, one plane per building within the horizon's reach separates it from both
+    ends' points at steps k and k+1 (``_best_planes``); where they meet it, the step k+1 points
+    are pulled back toward step k by bisection (``_BISECT_ROUNDS``), as the authors do.
+    Buildings are taken nearest first and skipped when an accepted plane already puts them
+    wholly beyond; at most F planes per step."""
     K, F = settings.horizon, settings.max_planes
     a_out = np.zeros((K, F, 3))
     b_out = np.ones((K, F))
@@ -333,10 +262,12 @@ def _shared_ball(p_i, p_i_next, p_j, p_j_next, radius):
 
 
 def staged_positions(scenario: ao.Scenario, clearance_m: float | None = None, heading=None) -> np.ndarray | None:
-    """The relays' (N, 3) start: the authors' square grid at the gateway (see the module
-    docstring), in the first orientation whose cells are valid, at least d_safe from each
-    other and from the gateway and target, and in sight of their chain neighbours; None
-    when no orientation fits. With a ``heading`` (3,), the cells go to the relays in the
+    """The relays' (N, 3) start: the authors' square grid at the gateway g (clipped into the
+    relay bounds), relay i at g + s (i mod m, floor(i / m), 0) with m = ceil(sqrt(N + 1)), the
+    gateway in cell 0 and pitch s = 1.2 d_safe; in the first of eight orientations (+-x by
+    +-y, then vertical grids) whose cells are valid, at least 1.02 d_safe from each other and
+    from the gateway and target, and in sight of their chain neighbours; None when no
+    orientation fits. With a ``heading`` (3,), the cells go to the relays in the
     order of their projection on it (relay N the farthest), so that no relay starts behind
     one bound for a nearer goal."""
     n = scenario.relays
@@ -422,9 +353,11 @@ class _Formation:
         self.inaccurate = 0
 
     def _tractive(self) -> np.ndarray:
-        """Each relay's tracked point: the farthest point of its route that the end of its
-        plan sees (see the module docstring), no farther along the route than the relay ahead
-        until that one has reached its goal, so that no relay has to pass one parked at its goal."""
+        """Each relay's tracked point: the farthest point of its route (the topology polyline
+        from the gateway to its goal) that the end of its plan sees, never behind the one it
+        tracked before unless that one is hidden now (as the authors do), and no farther along
+        the route than the relay ahead until that one has reached its goal, so that no relay
+        has to pass one parked at its goal (see the module docstring)."""
         progress = self.line.arc_of(self.x)
         arrived = progress >= self.goal_arc - 1e-2 * self.scale
         out = np.empty((self.n, 3))
@@ -543,7 +476,9 @@ class _Formation:
 
     def _track_weights(self, i: int) -> np.ndarray:
         """The authors' tracking weight and ``cost_index``: Q on the steps from the previous
-        plan's arrival at the goal on (only the last step before it arrives)."""
+        plan's arrival at the goal on (only the last step before it arrives). Q is 400 where
+        the plan's end lies within 20 scaled metres (20 r_max / 150) of the goal, else 800 /
+        (its distance in scaled metres)."""
         K = self.s.horizon
         goal = self.goals[i]
         plan = self.plans[i]
@@ -577,7 +512,21 @@ def _unit_rows(diff: np.ndarray, fallback: np.ndarray) -> np.ndarray:
 
 def impc_md(ctx: ao.SolveContext) -> ao.Result:
     """IMPC-MD: minimum-edge RRT* topology, then distributed MPC from the gateway; the settled
-    formation, verified, is the Result (see the module docstring)."""
+    formation, verified, is the Result (see the module docstring).
+
+    ``method_options``: ``topology_iterations`` (3000), ``topology_time_s`` (5 s, at most a
+    quarter of the time left), ``clearance_m`` (the scenario's plus ``ao.SOLVER_PAD_M``),
+    ``max_steps`` (500, i.e. 250 s of flight), ``settle_tol_m`` (1e-3 r_max), ``polish``
+    (True), and ``horizon``, ``dt``, ``v_max``, ``a_max``, ``max_planes`` of ``MPCSettings``.
+    Move is measured from the caller's prior when there is one.
+
+    ``ctx.solver`` records: ``topology_edges``, ``topology_length_m``, ``topology_nodes``,
+    ``rrt_iterations``, ``rrt_tree_nodes``, ``mpc_steps``, ``settled``, ``mpc_step_s`` (the wall
+    time of each step's N solves), ``mpc_solve_failures``, ``mpc_inaccurate_solves``
+    (Clarabel's "optimal_inaccurate", taken as they are), ``target_link_step``,
+    ``relays_at_goal``, ``max_slack``, ``los_planes_dropped``, ``topology_chain`` (the metrics of
+    the relays placed exactly at their goals), ``formation_time_s`` (the method's runtime up to
+    its verified formation, before the polish) and ``polished``."""
     scn = ctx.scenario
     opts = ctx.method_options
     unknown = sorted(set(opts) - set(_OPTIONS))

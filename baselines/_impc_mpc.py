@@ -19,15 +19,15 @@ _SLACK_WEIGHT = 1e5
 
 @dataclass(frozen=True)
 class MPCSettings:
-    """Settings of the distributed MPC (see the module docstring for where each comes from).
-    ``v_max`` (m/s) and ``a_max`` (m/s^2) default to 0.1 and 0.02 r_max per second
-    (``for_scenario``)."""
+    """Settings of the distributed MPC (see ``baselines._impc_md``'s docstring for where each
+    comes from): the authors' horizon K = 11 and step dt = 0.5 s; ``v_max`` (m/s) and
+    ``a_max`` (m/s^2) default to 0.1 and 0.02 r_max per second (``for_scenario``)."""
 
     horizon: int = 11
     dt: float = 0.5
     v_max: float = 1.35
     a_max: float = 0.27
-    max_planes: int = 8             # region planes per link and step (at most 5 were needed on the test maps)
+    max_planes: int = 8             # region planes per link and step; those that do not fit are counted
     n_others: int = 8               # separation rows per step (other relays + gateway + target)
     control_weight: float = 1.0
     motion_weight: float = 1.0
@@ -97,6 +97,11 @@ class RelayParams:
 class RelayMPC:
     """One relay's convex program (see the module docstring), written once in cvxpy with
     parameters (DPP) and re-solved with Clarabel for each new ``RelayParams``.
+
+    Objective (metres): sum_k track_k ||p_k - waypoint||^2 (the authors' Searcher term) +
+    ``motion_weight`` sum_k (k / K)^2 ||p_k - p_{k-1}||^2 (their ``Delta_P``) +
+    ``control_weight`` sum_k ||u_k||^2 + ``slack_weight`` times the sum of the slacks (one per
+    step for each kind of row: separation, region, range; an exact penalty).
 
     ``lo``, ``hi`` (3,): the relay bounds. ``solve(params)`` returns ``(u, x_pred)``, the
     accelerations (K, 3) and the predicted positions (K+1, 3) with ``x_pred[0] = x0``, or

@@ -21,7 +21,15 @@ def min_edge_topology(scenario: ao.Scenario, rng: np.random.Generator, time_s: f
     as an (E+1, 3) array, the gateway first and the target last. Every edge is at most r_max
     long and free of the buildings grown by ``clearance_m`` (default: the scenario's). Returns None when no chain was
     found within ``max_iter`` iterations or ``time_s`` seconds. The tree statistics go into
-    ``stats`` when it is given. See the module docstring for the algorithm."""
+    ``stats`` when it is given.
+
+    As the authors' RRT*: the tree is rooted at the target and grows toward the gateway; the
+    step is r_max / 2 (their ``expand_dis = r_c / 2``), taken in full toward each sample; the
+    near radius is r_max; with no path yet the gateway is sampled at ``goal_rate``, and once a
+    path exists samples come from the informed ellipsoid of the best path's length; parent
+    choice and rewiring use the lexicographic (edges, length) cost. Unlike their code, a rewire
+    passes its change on to the subtree, and every node that sees the gateway stays a
+    candidate end (see ``baselines._impc_md``)."""
     if not isinstance(scenario, ao.Scenario):
         raise ao.InputError("scenario", type(scenario).__name__, "must be a Scenario")
     if not isinstance(rng, np.random.Generator):

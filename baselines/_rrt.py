@@ -33,10 +33,10 @@ validity tests are the framework's. What the papers leave open, written down:
   ``numpy.random.Generator`` before each plan, so a seed gives the same path (when planning
   ends by finding a path or by ``max_checks``, not by the clock).
 - No path simplification (``simplify=False``): plain RRT reports the tree's path as it is
-  (Karaman and Frazzoli 2011); the paper's RRT chain is the longest of its baselines (84.4 m
-  against A*'s 76.7 m), as an unsimplified tree path is. ``simplify`` in ``method_options``
-  turns on OMPL's default simplifier (shortcutting and smoothing, every new edge through the
-  same exact motion validator).
+  (Karaman and Frazzoli 2011); the paper's RRT chain is the longest of its baselines, as an
+  unsimplified tree path is. ``simplify`` in ``method_options`` turns on OMPL's default
+  simplifier (shortcutting and smoothing, every new edge through the same exact motion
+  validator).
 - An approximate OMPL solution (the tree's closest approach to the target) is no path.
 
 The path then goes through ``refine_path``: cut into line-of-sight hops and spread over the
@@ -45,9 +45,9 @@ planner's vertices lie up to its range (25 m on the 90 m maps) apart, more than 
 hop cutting, which jumps between path vertices, rarely applies, and the path is resampled into
 N relays by arc length, the paper's own words for the conversion. ``densify=True`` in
 ``method_options`` first adds points along the straight edges (every r_max / 10; the polyline
-is unchanged), as a grid path has them, so that the cut into line-of-sight hops applies; on the
-19 maps of the closing note this gave about the same feasible count and a lower median
-bottleneck, so it is not the default.
+is unchanged), as a grid path has them, so that the cut into line-of-sight hops applies. It is
+off by default, as on the benchmark maps it lowered the median bottleneck
+(``python -m studies.bench_rrt --densify`` against the default run).
 """
 
 from __future__ import annotations

@@ -5,9 +5,9 @@ teachers of the 30 comm-holdout maps.
 
     python -m studies.fewshot [--pretrained DIR] [--teachers pipeline] [--out runs/fewshot] [--quick] [--workers K]
 
-Teachers (``--teachers``): ``pipeline`` (default; the refinement from the coarse start, about
-2 s a map, the certified optimum within 0.01 % on the test maps) or ``communication`` (the
-certified optimum of ``micp``, 10-60 s a map). Every method trains on the teachers of its
+Teachers (``--teachers``): ``pipeline`` (default; the refinement from the coarse start, far
+cheaper and nearly as good on the test maps, see ``arm2air_learn._teachers``) or ``communication``
+(the certified optimum of ``micp``). Every method trains on the teachers of its
 three maps (each also with gateway and target swapped, and in its mirror image) from its own start: random weights (Scratch), the source-pretrained
 checkpoint with every parameter free (Full), or the same checkpoint with LoRA adapters
 (adapters, relay queries and head free). Without ``--pretrained`` the pretraining stage is

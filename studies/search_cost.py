@@ -15,12 +15,11 @@ that plane (``ao.FreeGrid(scn, pitch=p, altitude=...)``, 8-connected). Each (map
 dimension, algorithm) is one task of the study runner; the grid is built in the worker.
 
 Pitch rule: ``p = 0.5 m x s ** 0.5`` (``--pitch-base``, ``--pitch-exponent``). 0.5 m is the
-grid every 1x map is connected on; a fixed 0.5 m would give 203M cells at 20x, past what a
-``FreeGrid`` holds (50M), and a pitch that scales with the map (exponent 1, the methods'
-default ``d_safe``) gives the same grid at every scale, so the cost would not grow at all.
-Under the square-root rule the cells per layer grow as s and the layers of the corridor as
-sqrt(s): 28,800 3D / 3,600 2D cells at 1x, 2.39M / 72k at 20x; every search of the nine maps
-finds a path at every scale.
+grid every 1x map is connected on; a fixed 0.5 m would outgrow what a ``FreeGrid`` holds at
+20x, and a pitch that scales with the map (exponent 1, the methods' default ``d_safe``) gives
+the same grid at every scale, so the cost would not grow at all. Under the square-root rule
+the cells per layer grow as s and the layers of the corridor as sqrt(s) (``summary.csv``
+gives the cell counts and whether every search found a path).
 
 Time is the search's own wall time (``GridSearchResult.time_s``: the end points' joins, the
 search and the path extraction; not the grid's construction, reported as ``grid_s``), the

@@ -26,8 +26,7 @@ candidates are the slacks whose bottleneck stays within 1 % of the certified opt
 least ``--quota`` of the maps and within 3 % on every map (where none does, the most
 accurate: largest share within 1 %, then smallest worst gap); of them the one with the fewest
 topology searches is chosen, then the smallest slack (or count). Not the fastest median: the search
-count decides the time and is exact, where two runs of one configuration differed by 40 % in
-median. Every
+count decides the time and is exact, where a median time varies from run to run. Every
 solve is a task of the study runner (rows in ``rows.jsonl`` as they end; a rerun resumes;
 ``--workers``, ``--executor``); times leave out the map's corridors and the worker's start
 costs, alike for every slack.
@@ -173,9 +172,9 @@ def main(argv: list[str] | None = None) -> int:
 def choose(rows: list[dict], quota: float) -> dict:
     """The summary row to adopt: of the rows within 1 % on ``quota`` of the maps and within 3 %
     everywhere (where none is, the most accurate: largest share within 1 %, then smallest worst
-    gap), the fewest topology searches (the cost that decides the time, and a count, where
-    medians of one configuration run twice differed by 40 % on two loaded cores), then the
-    smallest slack (the stronger guarantee; "off" trusts no estimate at all)."""
+    gap), the fewest topology searches (the cost that decides the time, and a count, where a
+    median time varies from run to run), then the smallest slack (the stronger guarantee;
+    "off" trusts no estimate at all)."""
     ok = [s for s in rows if s["within"] >= quota and s["gap_max"] <= 3.0]
     if not ok:
         top = max(s["within"] for s in rows)
