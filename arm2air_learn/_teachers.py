@@ -128,7 +128,7 @@ def solve_teacher(scenario: ao.Scenario, kind: str, settings: TeacherSettings | 
     for plan in plans:
         try:
             res = ao.solve(scenario, time_limit=settings.time_limit_s, **plan)
-            if kind == "communication" and res.feasible and not res.solver.get("certified", False):
+            if kind == "communication" and res.feasible and not res.solver.certified:
                 tries.append({"method": plan["method"], "status": res.status.value, "message": res.message[:200]})
                 retried = True
                 res = _longer_solve(scenario, plan, settings, res, tries)
@@ -145,7 +145,7 @@ def solve_teacher(scenario: ao.Scenario, kind: str, settings: TeacherSettings | 
         m = ao.evaluate(scenario, chosen.chain)
         rec.update(relays=np.asarray(chosen.chain[1:-1]).tolist(), method=chosen.method,
                    status=chosen.status.value, c_bot_bps=float(m.c_bot_bps), d_max_m=float(m.d_max_m),
-                   certified=bool(chosen.solver.get("certified", False)))
+                   certified=bool(chosen.solver.certified))
     return rec
 
 

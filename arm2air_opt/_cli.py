@@ -265,11 +265,11 @@ def _view(args) -> int:
 
 
 def _view_stages(scn: Scenario, name: str, value) -> list[tuple[str, object]]:
-    """The stages a Result recorded (``solver["stages"]``: ``[{"label", "chain"}, ...]`` or
+    """The stages a Result recorded (``solver.method_stats["stages"]``: ``[{"label", "chain"}, ...]`` or
     ``[[label, chain], ...]``), or the straight line and the final chain."""
     if not isinstance(value, Result):
         return [("straight line", straight_chain(scn)), (name, value)]
-    recorded = value.solver.get("stages")
+    recorded = value.solver.method_stats.get("stages")
     if recorded:
         if not isinstance(recorded, list):
             raise InputError(f"{name}.solver.stages", recorded, "must be a list of {label, chain} stages")

@@ -388,7 +388,7 @@ def ao_placement(ctx: ao.SolveContext) -> ao.Result:
             break
     # AO's final allocation for its final positions: its own max-min rate
     shares, eff = alloc.solve(_snr(scn, relays))
-    ctx.solver["ao"] = {
+    ctx.record.method_stats["ao"] = {
         "rounds": len(rates), "converged": converged, "stop": stop, "start": opts.start, "los": opts.los,
         "trust_m": trust, "sca_steps": opts.sca_steps, "tol": opts.tol,
         "rate_bps": rates,                       # AO's max-min rate per round (shared band)

@@ -609,15 +609,15 @@ def _grid_method(ctx: ao.SolveContext, algorithm: str, planar: bool) -> ao.Resul
             raise ao.InputError("method_options['altitude']", altitude, "must be a finite height in m")
     with ctx.timed("grid"):
         grid = ao.FreeGrid(scn, pitch=opts.get("pitch"), altitude=altitude)
-    ctx.solver.update(grid_shape=[int(s) for s in grid.shape], pitch_m=float(grid.step[0]),
+    ctx.record.method_stats.update(grid_shape=[int(s) for s in grid.shape], pitch_m=float(grid.step[0]),
                       pitch_z_m=float(grid.step[2]), free_cells=int(grid.free.sum()))
     if planar:
-        ctx.solver["altitude_m"] = float(altitude)
+        ctx.record.method_stats["altitude_m"] = float(altitude)
     if ctx.out_of_time("grid"):
         return refine_path(ctx, None, planner=name, reason="the time limit ran out building the grid")
     with ctx.timed("search"):
         res = grid_search(grid, scn.gateway, scn.target, algorithm, time_limit=max(ctx.left(), 1e-6))
-    ctx.solver.update(expanded_states=res.expanded, search_time_s=res.time_s, path_length_m=res.length_m,
+    ctx.record.method_stats.update(expanded_states=res.expanded, search_time_s=res.time_s, path_length_m=res.length_m,
                       search_kernel=res.kernel)
     if res.timed_out:
         ctx.out_of_time("search")

@@ -549,22 +549,22 @@ def impc_md(ctx: ao.SolveContext) -> ao.Result:
     with ctx.timed("topology"):
         nodes = min_edge_topology(scn, ctx.rng, min(topo_time, max(ctx.left(), 1e-3)), clearance_m=clearance,
                                   max_iter=topo_iter, stats=stats)
-    ctx.solver.update(stats)
+    ctx.record.method_stats.update(stats)
     if nodes is None:
         fail = ao.Status.TIMEOUT if ctx.out_of_time("topology") else ao.Status.INFEASIBLE
         return ctx.result(None, fail_status=fail, message="impc-md: the minimum-edge RRT* found no chain of "
                           "line-of-sight edges within range from the gateway to the target")
     edges = len(nodes) - 1
-    ctx.solver["topology_edges"] = edges
-    ctx.solver["topology_length_m"] = float(np.sum(np.linalg.norm(np.diff(nodes, axis=0), axis=1)))
-    ctx.solver["topology_nodes"] = nodes.tolist()
+    ctx.record.method_stats["topology_edges"] = edges
+    ctx.record.method_stats["topology_length_m"] = float(np.sum(np.linalg.norm(np.diff(nodes, axis=0), axis=1)))
+    ctx.record.method_stats["topology_nodes"] = nodes.tolist()
     if edges > scn.n_hops:
         return ctx.result(None, fail_status=ao.Status.INFEASIBLE,
                           message=f"impc-md: the fewest-edge chain needs {edges} hops, more than N+1 = {scn.n_hops}")
     chain = ao.spread_hops(nodes, scn.n_hops)
     goals = chain[1:-1]
     planned = ao.evaluate(scn, chain, None if ctx.prior_relays is None else ctx.chain(ctx.prior_relays))
-    ctx.solver["topology_chain"] = _summary(planned)
+    ctx.record.method_stats["topology_chain"] = _summary(planned)
 
     # 2. distributed MPC from the gateway
     start = staged_positions(scn, clearance, heading=nodes[1] - nodes[0])
@@ -594,7 +594,7 @@ def impc_md(ctx: ao.SolveContext) -> ao.Result:
                 settled = True
                 break
     relays = run.x
-    ctx.solver.update(
+    ctx.record.method_stats.update(
         mpc_steps=len(step_times), settled=settled, mpc_step_s=step_times, mpc_solve_failures=failures,
         target_link_step=target_step, max_slack=max_slack, los_planes_dropped=run.dropped_planes,
         mpc_inaccurate_solves=run.inaccurate,
@@ -602,7 +602,7 @@ def impc_md(ctx: ao.SolveContext) -> ao.Result:
         mpc_settings={"horizon": settings.horizon, "dt": settings.dt, "v_max": settings.v_max,
                       "a_max": settings.a_max, "settle_tol_m": settle_tol, "max_steps": max_steps})
     own = ctx.verify("impc-md formation", relays, ctx.prior_relays)
-    ctx.solver["formation_time_s"] = time.perf_counter() - ctx.start     # the method's own runtime
+    ctx.record.method_stats["formation_time_s"] = time.perf_counter() - ctx.start     # the method's own runtime
 
     # 3. the polished variant, recorded beside the Result, never as it
     if polish and not ctx.out_of_time("polish"):
@@ -611,7 +611,7 @@ def impc_md(ctx: ao.SolveContext) -> ao.Result:
         if ctx.prior_relays is not None:           # Move from the caller's prior, as for the Result
             variant = ctx.verify(variant.label, variant.relays, ctx.prior_relays)
         ctx.best_seen = kept                       # the variant never becomes the Result
-        ctx.solver["polished"] = {**_summary(variant.metrics), "relays": variant.relays.tolist()}
+        ctx.record.method_stats["polished"] = {**_summary(variant.metrics), "relays": variant.relays.tolist()}
     how = "settled" if settled else f"not settled after {len(step_times)} steps"
     return ctx.result(own, fail_status=ao.Status.INFEASIBLE,
                       message=f"impc-md: {edges}-edge topology, formation {how}")

@@ -30,15 +30,15 @@ def refine_path(ctx: ao.SolveContext, waypoints: np.ndarray | None, *, planner: 
         fail = ao.Status.TIMEOUT if ctx.out_of_time(planner) else ao.Status.INFEASIBLE
         return ctx.result(None, fail_status=fail, message=f"{planner}: {reason or 'no path found'}")
     waypoints = np.asarray(waypoints, dtype=float)
-    ctx.solver["path_points"] = int(len(waypoints))
-    ctx.solver["path_length_m"] = float(np.sum(np.linalg.norm(np.diff(waypoints, axis=0), axis=1)))
+    ctx.record.method_stats["path_points"] = int(len(waypoints))
+    ctx.record.method_stats["path_length_m"] = float(np.sum(np.linalg.norm(np.diff(waypoints, axis=0), axis=1)))
     with ctx.timed("path_to_chain"):
         starts = []
         hop_chain, why = ao.path_to_chain(ctx.scenario, waypoints)
         if hop_chain is not None:
             starts.append((f"{planner} path, line-of-sight hops", hop_chain[1:-1]))
         else:
-            ctx.solver["hop_cut"] = why
+            ctx.record.method_stats["hop_cut"] = why
         starts.append((f"{planner} path, resampled by arc length",
                        ao.resample_path(waypoints, ctx.scenario.relays + 2)[1:-1]))
     best = None

@@ -263,7 +263,7 @@ def _run(ctx: ao.SolveContext, planner: str) -> ao.Result:
                                clearance_m=opts.get("clearance_m", ctx.scenario.clearance_m + ao.SOLVER_PAD_M),
                                range_m=opts.get("range_m"), max_checks=opts.get("max_checks"),
                                simplify=opts.get("simplify", False))
-    ctx.solver.update(stats)
+    ctx.record.method_stats.update(stats)
     if path is None:
         # RRT is only probabilistically complete: a search that ends empty proves nothing
         fail = {"invalid_end": ao.Status.INFEASIBLE, "recheck": ao.Status.FAILED}.get(stats["ended_by"],

@@ -90,17 +90,18 @@ def result_summary(res: ao.Result) -> dict:
     """The numbers a study tabulates from one Result (SI, with Mbit/s and ms for rates and
     delays), plus the Result itself as JSON data under ``result``."""
     m = res.metrics
-    mi = res.solver.get("mi", [])
+    rec = res.solver
+    mi = rec.mi or []
     return {
         "status": res.status.value,
         "feasible": res.feasible,
         "time_s": _number(res.timings_s.get("total")),
-        "nlp_iterations": int(res.solver.get("nlp_iterations", 0) or 0),
+        "nlp_iterations": int(rec.nlp_iterations or 0),
         "mi_time_s": float(sum(s.get("time_s") or 0.0 for s in mi)) if mi else None,
         "mi_nodes": int(sum(s.get("nodes") or 0 for s in mi)) if mi else None,
-        "topology_search": bool(res.solver.get("topology_search", False)),
-        "certified": bool(res.solver.get("certified", False)),
-        "mi_longest_hop_m": _number(res.solver.get("mi_longest_hop_m")),
+        "topology_search": bool(rec.topology_search),
+        "certified": bool(rec.certified),
+        "mi_longest_hop_m": _number(rec.mi_longest_hop_m),
         "c_bot_mbps": None if m is None else m.c_bot_bps / 1e6,
         "c_eff_mbps": 0.0 if m is None else m.c_eff_bps / 1e6,
         "delay_ms": None if m is None else m.delay_s * 1e3,

@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
                                method_options=VARIANTS[variant])
                 wall = time.perf_counter() - t0
                 m = res.metrics
-                info = res.solver.get("ao", {})
+                info = res.solver.method_stats.get("ao", {})
                 rows.append({
                     "wall": wall, "feasible": res.feasible, "c_eff": m.c_eff_bps / 1e6,
                     "var_c": m.capacity_var_bps2 / 1e12, "var_d": m.hop_dist_var_m2, "d_max": m.d_max_m,

@@ -313,8 +313,8 @@ def maps_table(time_limit: float, methods=METHODS) -> list[dict]:
                 feasible = res.metrics is not None and res.metrics.feasible
                 runs.append(dict(total=res.timings_s["total"], feasible=feasible,
                                  cbot=res.metrics.c_bot_bps / 1e6 if feasible else 0.0,
-                                 expanded=res.solver.get("expanded_states", 0),
-                                 search=res.solver.get("search_time_s", math.nan), status=res.status.value))
+                                 expanded=res.solver.method_stats.get("expanded_states", 0),
+                                 search=res.solver.method_stats.get("search_time_s", math.nan), status=res.status.value))
             row = dict(method=method, split=split, maps=len(runs),
                        runtime=statistics.median(r["total"] for r in runs),
                        feasible=sum(r["feasible"] for r in runs),

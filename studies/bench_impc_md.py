@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             res = ao.solve(scn, method="impc-md", time_limit=args.time_limit, rng=0)
             wall = time.perf_counter() - t0
-            sv = res.solver
+            sv = res.solver.method_stats
             relays = res.chain[1:-1] if res.chain is not None else None
             if relays is None:                          # no chain at all: infeasible, nothing to measure
                 own.append({"t": sv.get("formation_time_s", wall), "feasible": False, "c_eff": 0.0, "var_c": np.nan,

@@ -35,7 +35,7 @@ def bench(split: str, scenarios: list[ao.Scenario], methods: list[str], time_lim
             runtimes.append(res.timings_s["total"])
             feasible = res.metrics is not None and res.metrics.feasible
             caps.append(res.metrics.c_bot_bps / 1e6 if feasible else 0.0)
-            lengths.append(res.solver.get("path_length_m", float("nan")))
+            lengths.append(res.solver.method_stats.get("path_length_m", float("nan")))
             statuses.append(res.status.value)
         found = [x for x in lengths if x == x]
         rows.append({

@@ -37,9 +37,9 @@ def _row(scn: ao.Scenario, time_limit: float) -> dict:
     if fast.feasible and cert.status is ao.Status.OPTIMAL:
         ratio = fast.metrics.c_bot_bps / cert.metrics.c_bot_bps
     return {"t_fast": t_fast, "t_cert": t_cert, "ratio": ratio, "certified": cert.status is ao.Status.OPTIMAL,
-            "feasible": fast.feasible, "topology": bool(fast.solver.get("topology_search")),
-            "gate": str((fast.solver.get("gate") or {}).get("passed_by") or "none").split(" (")[0],
-            "winner": str(fast.solver.get("winner", "none")).split(" (")[0].split(" +")[0]}
+            "feasible": fast.feasible, "topology": bool(fast.solver.topology_search),
+            "gate": str((fast.solver.gate.passed_by if fast.solver.gate else None) or "none").split(" (")[0],
+            "winner": str(fast.solver.winner or "none").split(" (")[0].split(" +")[0]}
 
 
 def _summary(name: str, rows: list[dict]) -> str:

@@ -85,7 +85,7 @@ def test_ao_rounds_are_monotone_and_converge_to_the_straight_chain_in_free_space
     scn = open_scenario()
     res = ao.solve(scn, method="ao-placement", time_limit=20, warm_start=ao.ChainStart(detour_chain(scn)),
                    method_options={"start": "warm", "trust_m": 3.0})
-    info = res.solver["ao"]
+    info = res.solver.method_stats["ao"]
     rates = np.array(info["rate_bps"])
     assert np.all(np.diff(rates) >= -1e-9 * rates[0]) and rates[-1] > rates[0]
     assert info["converged"] and info["rounds"] == len(info["shares"])
@@ -104,7 +104,7 @@ def test_ao_solve_returns_a_verified_feasible_result_on_an_open_map():
     assert res.status is ao.Status.FEASIBLE and res.metrics.feasible
     assert res.metrics == ao.evaluate(scn, res.chain)
     np.testing.assert_allclose(res.chain, ao.straight_chain(scn), atol=0.05)
-    info = res.solver["ao"]
+    info = res.solver.method_stats["ao"]
     assert info["start"] == "straight" and info["los"] == "none" and info["converged"]
     np.testing.assert_allclose(info["final_shares"], 1 / 8, atol=1e-5)
     assert info["final_rate_bps"] == pytest.approx(res.metrics.c_bot_bps / 8, rel=1e-4)
@@ -125,7 +125,7 @@ def test_the_regions_option_holds_each_hop_in_a_free_region():
     res = ao.solve(scn, method="ao-placement", time_limit=20, warm_start=ao.ChainStart(detour_chain(scn)),
                    method_options={"start": "warm", "los": "regions"})
     assert res.status is ao.Status.FEASIBLE and res.metrics.hop_los.all()
-    assert res.solver["ao"]["slack"][-1] == pytest.approx(0.0, abs=1e-7)
+    assert res.solver.method_stats["ao"]["slack"][-1] == pytest.approx(0.0, abs=1e-7)
 
 
 @pytest.mark.parametrize("options, field", [
@@ -150,6 +150,6 @@ def test_the_alternation_stops_where_no_move_shortens_every_hop_at_once():
     res = ao.solve(scn, method="ao-placement", time_limit=20, warm_start=ao.ChainStart(uneven),
                    method_options={"start": "warm"})
     even = ao.solve(scn, method="ao-placement", time_limit=20)
-    assert res.solver["ao"]["converged"]
+    assert res.solver.method_stats["ao"]["converged"]
     np.testing.assert_allclose(res.chain[1:-1], uneven, atol=1e-3)
-    assert res.solver["ao"]["final_rate_bps"] < 0.97 * even.solver["ao"]["final_rate_bps"]
+    assert res.solver.method_stats["ao"]["final_rate_bps"] < 0.97 * even.solver.method_stats["ao"]["final_rate_bps"]

@@ -97,8 +97,8 @@ def test_the_pipeline_does_not_polish_what_cannot_beat_its_best(wall_problem):
                    options=ao.RefineOptions(lateral_samples=0, overfly_samples=0, learned_slack=None,
                                             detour_bound=False, region_graph_bound=False))
     assert res.feasible
-    assert res.solver["candidates_screened_out"] >= 1
-    assert res.solver["candidates_polished"] <= 2
+    assert res.solver.candidates_screened_out >= 1
+    assert res.solver.candidates_polished <= 2
 
 
 def test_a_malformed_assignment_is_refused_with_its_field(wall_problem):

@@ -125,7 +125,7 @@ def test_coarse_chain_without_a_grid_path():
     res = ao.coarse_chain(scn)
     assert res.status is ao.Status.INFEASIBLE and res.chain is None and res.metrics is None
     assert res.message == "no free grid path joins the gateway and the target"
-    assert 0 < res.solver["free_cells"] < res.solver["grid_cells"] and "path_points" not in res.solver
+    assert 0 < res.solver.method_stats["free_cells"] < res.solver.method_stats["grid_cells"] and "path_points" not in res.solver
 
 
 def test_coarse_chain_whose_path_needs_too_many_hops():
@@ -219,7 +219,7 @@ def test_result_files_round_trip_for_every_status(tmp_path, status, chain, metri
     # standard JSON: no NaN or Infinity tokens (json.loads would accept them by default)
     data = json.loads(text, parse_constant=lambda token: pytest.fail(f"non-standard JSON {token}"))
     assert _same(data["solver"], WRITTEN)
-    assert isinstance(res.solver["nodes"], np.int64)            # writing leaves the Result as it was
+    assert isinstance(res.solver.method_stats["nodes"], np.int64)            # writing leaves the Result as it was
     for again in (ao.Result.load(path), ao.Result.from_json(text), ao.Result.from_dict(data)):
         assert again.method == "hand" and again.status is status and again.message == "why"
         assert (again.chain is None) == (chain is None) and (chain is None or np.array_equal(again.chain, chain))

@@ -199,7 +199,7 @@ def test_each_method_returns_a_verified_result(method):
 
 def test_method_options_set_the_pitch_and_the_altitude():
     res = ao.solve(wall_scenario(), method="astar-2d", time_limit=60, method_options={"pitch": 3.0, "altitude": 6.0})
-    assert res.solver["grid_shape"] == [30, 30, 1] and res.solver["altitude_m"] == 6.0
+    assert res.solver.method_stats["grid_shape"] == [30, 30, 1] and res.solver.method_stats["altitude_m"] == 6.0
     with pytest.raises(ao.InputError, match="method_options"):
         ao.solve(wall_scenario(), method="astar-3d", method_options={"altitude": 6.0})
 
@@ -215,7 +215,7 @@ def walled_in_gateway() -> ao.Scenario:
 def test_a_map_without_a_path_gives_a_status(method):
     res = ao.solve(walled_in_gateway(), method=method, time_limit=30)
     assert res.status is ao.Status.INFEASIBLE and res.chain is None
-    assert "does not join" in res.message and res.solver["expanded_states"] > 0
+    assert "does not join" in res.message and res.solver.method_stats["expanded_states"] > 0
 
 
 def test_a_tiny_time_limit_gives_timeout():

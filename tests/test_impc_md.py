@@ -149,7 +149,7 @@ def test_a_walled_in_gateway_or_too_few_relays_give_a_status_not_an_exception():
     short = ao.solve(wall_scenario(relays=5), method="impc-md", time_limit=30, rng=0,
                      method_options={"topology_iterations": 1500})
     assert short.status is ao.Status.INFEASIBLE and short.chain is None
-    assert short.solver["topology_edges"] > 6 and "more than N+1 = 6" in short.message
+    assert short.solver.method_stats["topology_edges"] > 6 and "more than N+1 = 6" in short.message
 
 
 def test_bad_settings_are_rejected_with_the_field_named():

@@ -87,7 +87,7 @@ def test_the_top_hypothesis_is_the_best_ranked_and_the_provider_ranks_them(tmp_p
     assert got.longest_hop_estimate_m == pytest.approx(straight * np.exp(float(out.log_ratio[0].detach())), rel=1e-5)
     got = provider.proposals(scn)                                       # the library's prior
     res = ao.solve(scn, warm_start=provider, time_limit=60)
-    assert res.feasible and res.solver["gate"]["learned_estimate_m"] == pytest.approx(got.longest_hop_estimate_m)
+    assert res.feasible and res.solver.gate.learned_estimate_m == pytest.approx(got.longest_hop_estimate_m)
 
 
 def test_a_checkpoint_from_before_the_hypotheses_is_refused_with_the_reason(tmp_path):

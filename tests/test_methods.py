@@ -93,7 +93,7 @@ def test_a_method_cut_short_by_the_deadline_reports_timeout_with_its_best_chain(
     ao.register_method("test-slow", slow)
     res = ao.solve(empty_scenario(), method="test-slow", time_limit=0.05)
     assert res.status is ao.Status.TIMEOUT and res.feasible
-    assert "ran out during a long loop" in res.message and res.solver["ran_out_in"] == "a long loop"
+    assert "ran out during a long loop" in res.message and res.solver.ran_out_in == "a long loop"
 
 
 @pytest.mark.parametrize("bad", [True, 0, -1.0, float("nan"), "5"])
@@ -120,7 +120,7 @@ def test_polish_repairs_a_chain_whose_hops_lie_outside_every_region():
     assignment = ao.nearest_assignment(ctx.problem, straight)
     assert assignment.shape == (scn.n_hops,) and np.all(ctx.problem.allowed[np.arange(scn.n_hops), assignment])
     cand = ctx.polish("straight, repaired", straight[1:-1])
-    assert cand.nlp is not None and ctx.solver["nlp_solves"] == 1
+    assert cand.nlp is not None and ctx.solver.nlp_solves == 1
     assert (~cand.metrics.hop_los).sum() <= (~ao.evaluate(scn, straight).hop_los).sum()
 
 
@@ -135,14 +135,14 @@ def test_a_default_start_that_cannot_serve_gives_way_to_the_coarse_chain(monkeyp
 
     monkeypatch.setattr(_context, "default_warm_start", lambda: TooFewRelays())
     res = ao.solve(wall_scenario(), method="nlp", time_limit=30)
-    assert res.feasible and res.solver["warm_start"] == "coarse-grid"
-    assert "narrow-model" in res.solver["warm_start_fallback"] and "max_relays" in res.solver["warm_start_fallback"]
+    assert res.feasible and res.solver.warm_start == "coarse-grid"
+    assert "narrow-model" in res.solver.warm_start_fallback and "max_relays" in res.solver.warm_start_fallback
 
 
 def test_arm2air_repairs_a_start_through_a_building_and_says_what_won():
     res = ao.solve(wall_scenario(), warm_start=ao.StraightLineStart(), time_limit=60)
     assert res.feasible
-    assert res.solver["candidates_repaired"] >= 1 and isinstance(res.solver["topology_search"], bool)
-    assert res.solver["winner"] in res.message
-    d_lb = res.solver["bound_m"]["straight_line"]
-    assert res.solver["gap_to_straight_line_bound"] == pytest.approx(res.metrics.d_max_m / d_lb - 1.0)
+    assert res.solver.candidates_repaired >= 1 and isinstance(res.solver.topology_search, bool)
+    assert res.solver.winner in res.message
+    d_lb = res.solver.bounds.straight_line_m
+    assert res.solver.bounds.gap_to_straight_line_bound == pytest.approx(res.metrics.d_max_m / d_lb - 1.0)

@@ -21,7 +21,7 @@ def _wall_problem(relays: int = 7):
 
 def _check_result(scn: ao.Scenario, res: ao.Result) -> None:
     assert isinstance(res, ao.Result) and isinstance(res.status, ao.Status)
-    mi = res.solver["mi"][0]
+    mi = res.solver.mi[0]
     assert mi["backend"] == "scip"
     assert "crashed" not in mi["message"], mi["message"]         # SCIP itself no longer dies
     if res.status in (ao.Status.OPTIMAL, ao.Status.FEASIBLE):
@@ -83,9 +83,9 @@ def test_solve_reports_a_crashed_backend(monkeypatch):
     scn, _ = _wall_problem()
     monkeypatch.setattr(FAULT, "SIGSEGV")
     res = ao.solve(scn, method="micp", time_limit=20)
-    assert res.solver["mi"][0]["status"] == "failed" and res.solver["mi"][0]["signal"] == "SIGSEGV"
+    assert res.solver.mi[0]["status"] == "failed" and res.solver.mi[0]["signal"] == "SIGSEGV"
     assert "SIGSEGV" in res.message
-    assert res.status is not ao.Status.OPTIMAL and not res.solver["certified"]
+    assert res.status is not ao.Status.OPTIMAL and not res.solver.certified
     if res.status is ao.Status.FEASIBLE:                        # a chain met along the way, verified
         assert ao.evaluate(scn, res.chain).feasible
 

@@ -1,6 +1,8 @@
 """Package boundaries of the design: arm2air_opt imports without torch and never imports
 the learned side, the baselines or the studies."""
 
+import ast
+import json
 import pathlib
 import subprocess
 import sys
@@ -39,10 +41,54 @@ def test_the_private_import_check_can_fail(tmp_path):
     probe = tmp_path / "probe.py"
     probe.write_text("from arm2air_opt.refine._solve import solve\nimport arm2air_learn._lora\nfrom ._runs import x\n"
                      "from studies._runs import y\n")
-    assert private_imports(probe, "studies") == {"arm2air_opt.refine._pipeline", "arm2air_learn._lora"}
+    assert private_imports(probe, "studies") == {"arm2air_opt.refine._solve", "arm2air_learn._lora"}
 
 
 def test_public_api_is_explicit():
     for name in ao.__all__:
         assert hasattr(ao, name), name
     assert len(set(ao.__all__)) == len(ao.__all__)
+
+
+SUBPACKAGE_FLOORS = ["scene", "planning", "cities", "corridors", "model", "bounds", "refine", "viz"]
+
+
+def _subpackage_imports(path: pathlib.Path) -> set[str]:
+    """The arm2air_opt subpackages a module of arm2air_opt imports (relative imports resolved)."""
+    own = path.relative_to(ROOT / "arm2air_opt").parts[:-1]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = list(own[: len(own) - (node.level - 1)]) if node.level - 1 <= len(own) else []
+            parts = base + (node.module.split(".") if node.module else [a.name for a in node.names][:1])
+            if parts and parts[0] in SUBPACKAGE_FLOORS:
+                found.add(parts[0])
+    return found
+
+
+def test_subpackages_import_only_the_floors_below_them():
+    for floor, name in enumerate(SUBPACKAGE_FLOORS):
+        for path in (ROOT / "arm2air_opt" / name).rglob("*.py"):
+            above = {p for p in _subpackage_imports(path) if SUBPACKAGE_FLOORS.index(p) > floor}
+            assert not above, (path, above)
+
+
+def test_the_floor_check_can_fail(tmp_path):
+    fake = ROOT / "arm2air_opt" / "scene" / "_probe_for_the_floor_check.py"
+    try:
+        fake.write_text("from ..refine._solve import solve\nfrom . import _geometry\n")
+        assert _subpackage_imports(fake) == {"refine", "scene"}
+    finally:
+        fake.unlink()
+
+
+def test_every_public_name_of_the_release_still_imports():
+    names = json.loads((ROOT / "tests" / "data" / "public_names_0.1.json").read_text())
+    assert not set(names) - set(ao.__all__)
+    for name in names:
+        assert getattr(ao, name) is not None, name
+
+
+def test_no_module_of_the_library_is_over_500_lines():
+    long = {str(p): n for p in (ROOT / "arm2air_opt").rglob("*.py") if (n := len(p.read_text().splitlines())) > 500}
+    assert not long

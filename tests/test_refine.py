@@ -228,7 +228,7 @@ def test_the_topology_search_writes_the_compact_model_and_micp_the_full_one(monk
     scn = wall_scenario()
     never_passes = dict(quality_slack=-0.1, learned_slack=None)     # so the search always runs
     res = ao.solve(scn, options=ao.RefineOptions(**never_passes), time_limit=60)
-    assert res.solver["topology_search"] and written and all(written)
+    assert res.solver.topology_search and written and all(written)
     written.clear()
     ao.solve(scn, options=ao.RefineOptions(**never_passes, topology_compact=False), time_limit=60)
     assert written and not any(written)
@@ -322,8 +322,8 @@ def test_solve_on_the_wall_reaches_the_certified_detour(method):
     # Within 1 % of the certified optimum's bottleneck capacity.
     assert res.metrics.c_bot_bps >= 0.99 * float(scn.channel.capacity_bps(d_opt))
     if method == "micp":
-        assert res.status is ao.Status.OPTIMAL and res.solver["certified"]
-        assert res.solver["mi_longest_hop_m"] == pytest.approx(d_opt, rel=1e-3)
+        assert res.status is ao.Status.OPTIMAL and res.solver.certified
+        assert res.solver.mi_longest_hop_m == pytest.approx(d_opt, rel=1e-3)
 
 
 def test_every_reported_feasible_chain_passes_an_independent_verifier():
@@ -412,7 +412,7 @@ def test_the_fast_path_takes_a_chain_a_micrometre_outside_its_regions():
     fast = ao.solve(scn, warm_start=ao.ChainStart(chain), time_limit=60, options=ao.RefineOptions(topology_steps=()))
     assert fast.feasible, fast.message
     assert "mi" not in fast.solver
-    assert fast.metrics.d_max_m == pytest.approx(certified.solver["mi_longest_hop_m"], rel=1e-4)
+    assert fast.metrics.d_max_m == pytest.approx(certified.solver.mi_longest_hop_m, rel=1e-4)
 
 
 @pytest.mark.slow
@@ -427,7 +427,7 @@ def test_the_fast_path_takes_a_mixed_integer_chain_as_it_is():
                     options=ao.RefineOptions(topology_steps=()))
     assert fast.feasible, fast.message
     assert "mi" not in fast.solver                      # no mixed-integer solve was needed
-    assert fast.metrics.d_max_m == pytest.approx(certified.solver["mi_longest_hop_m"], rel=1e-4)
+    assert fast.metrics.d_max_m == pytest.approx(certified.solver.mi_longest_hop_m, rel=1e-4)
 
 
 def test_micp_keeps_time_for_the_polish_of_a_timed_out_incumbent(monkeypatch):
@@ -450,8 +450,8 @@ def test_micp_keeps_time_for_the_polish_of_a_timed_out_incumbent(monkeypatch):
     monkeypatch.setattr(_context, "solve_corridor_problem", runs_to_its_limit)
     res = ao.solve(scn, method="micp", time_limit=5.0)
     assert limits and limits[0] <= 0.9 * 5.0 + 1e-9          # the reserve was kept
-    assert res.status is ao.Status.FEASIBLE and res.solver["nlp_solves"] == 1 and "ran_out_in" not in res.solver
-    assert res.solver["certified"] is False and "time limit reached" in res.message
+    assert res.status is ao.Status.FEASIBLE and res.solver.nlp_solves == 1 and "ran_out_in" not in res.solver
+    assert res.solver.certified is False and "time limit reached" in res.message
 
 
 def test_the_repair_is_the_cheapest_sequence_of_meeting_regions():

@@ -49,17 +49,17 @@ def test_a_true_estimate_lets_the_optimum_pass_without_a_topology_search(wall_op
     res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
                    options=ao.RefineOptions(learned_slack=0.01, detour_bound=False, region_graph_bound=False))
     assert res.feasible, res.message
-    assert res.solver["topology_search"] is False and "mi" not in res.solver
-    assert res.solver["gate"]["passed_by"] == "learned estimate (uncertified)"
-    assert res.solver["winner"].startswith("optimum")
+    assert res.solver.topology_search is False and "mi" not in res.solver
+    assert res.solver.gate.passed_by == "learned estimate (uncertified)"
+    assert res.solver.winner.startswith("optimum")
     # The optimum first (geometric order); the far chain's regions cannot give a shorter
     # longest hop (its cone bound), so it is not polished.
-    assert res.solver["proposal_order"] == [1, 0]
-    assert res.solver["candidates_polished"] == 1 and res.solver["candidates_screened_out"] == 1
+    assert res.solver.proposal_order == [1, 0]
+    assert res.solver.candidates_polished == 1 and res.solver.candidates_screened_out == 1
     assert res.metrics.d_max_m == pytest.approx(cert.metrics.d_max_m, rel=5e-3)
     # the polish trades a little of the longest hop for delay and movement; the straight-line
     # bound is far below the detour: only the estimate could let it pass
-    assert res.solver["gap_to_straight_line_bound"] > 0.05
+    assert res.solver.bounds.gap_to_straight_line_bound > 0.05
 
 
 def test_an_estimate_decides_only_once_every_hypothesis_is_polished(wall_optimum):
@@ -70,9 +70,9 @@ def test_an_estimate_decides_only_once_every_hypothesis_is_polished(wall_optimum
     res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60,
                    options=ao.RefineOptions(learned_slack=0.01, detour_bound=False, region_graph_bound=False))
     assert res.feasible, res.message
-    assert res.solver["gate"]["passed_by"] == "learned estimate (uncertified)"
-    assert res.solver["candidates_polished"] + res.solver["candidates_screened_out"] == 2
-    assert res.solver["winner"].startswith("optimum")
+    assert res.solver.gate.passed_by == "learned estimate (uncertified)"
+    assert res.solver.candidates_polished + res.solver.candidates_screened_out == 2
+    assert res.solver.winner.startswith("optimum")
     assert res.metrics.d_max_m == pytest.approx(cert.metrics.d_max_m, rel=5e-3)
 
 
@@ -84,9 +84,9 @@ def test_an_untrusted_or_too_low_estimate_sends_the_pipeline_to_the_topology_sea
                        options=ao.RefineOptions(learned_slack=slack, detour_bound=False,
                                                  region_graph_bound=False))
         assert res.feasible, res.message
-        assert res.solver["topology_search"] is True
-        assert res.solver["gate"]["passed_by"] is None
-        assert res.solver["gate"]["learned_estimate_m"] == pytest.approx(estimate)
+        assert res.solver.topology_search is True
+        assert res.solver.gate.passed_by is None
+        assert res.solver.gate.learned_estimate_m == pytest.approx(estimate)
 
 
 def test_the_detour_bound_certifies_the_optimum_round_a_tall_wall(wall_optimum):
@@ -96,17 +96,17 @@ def test_the_detour_bound_certifies_the_optimum_round_a_tall_wall(wall_optimum):
     options = ao.RefineOptions(quality_slack=0.03, learned_slack=None)
     res = ao.solve(scn, warm_start=start, prior=cert.chain, time_limit=60, options=options)
     assert res.feasible, res.message
-    assert res.solver["topology_search"] is False
-    assert res.solver["gate"]["passed_by"] == "detour bound (certified)"
-    detour = res.solver["bound_m"]["detour"]
-    assert detour == pytest.approx(ao.detour_bound(scn, res.solver["bound_m"]["detour"] * 1.2), rel=1e-9)
+    assert res.solver.topology_search is False
+    assert res.solver.gate.passed_by == "detour bound (certified)"
+    detour = res.solver.bounds.detour_m
+    assert detour == pytest.approx(ao.detour_bound(scn, res.solver.bounds.detour_m * 1.2), rel=1e-9)
     assert ao.straight_line_bound(scn) < detour <= cert.metrics.d_max_m
     # Passed at less than the aimed share (adjust_below_share), the chain is held to the region
     # graph at that share too, which certifies more than the detour bound here.
-    graph = res.solver["bound_m"]["region_graph"]
+    graph = res.solver.bounds.region_graph_m
     assert detour < graph <= cert.metrics.d_max_m
-    assert res.solver["gap_to_certified_bound"] == pytest.approx(res.metrics.d_max_m / graph - 1.0)
-    assert res.solver["certified_capacity_share"] >= options.adjust_below_share - 1e-9
+    assert res.solver.bounds.gap_to_certified_bound == pytest.approx(res.metrics.d_max_m / graph - 1.0)
+    assert res.solver.bounds.certified_capacity_share >= options.adjust_below_share - 1e-9
 
 
 def test_without_a_prior_each_candidate_is_held_near_its_own_start(wall_optimum):
@@ -115,21 +115,21 @@ def test_without_a_prior_each_candidate_is_held_near_its_own_start(wall_optimum)
     options = ao.RefineOptions(quality_slack=0.03, learned_slack=None)
     res = ao.solve(scn, warm_start=start, time_limit=60, options=options)
     assert res.feasible, res.message
-    assert res.solver["prior"] == "each candidate's own start"
-    assert res.solver["winner"].startswith("optimum") and res.solver["topology_search"] is False
+    assert res.solver.prior == "each candidate's own start"
+    assert res.solver.winner.startswith("optimum") and res.solver.topology_search is False
     # the optimum is polished near itself, not pulled towards the far (top-ranked) chain
     far = float(np.sqrt(np.sum((cert.chain[1:-1] - _far_chain(scn)) ** 2)))
     assert res.metrics.move_m < 0.05 * far
     assert res.metrics.c_bot_bps == pytest.approx(cert.metrics.c_bot_bps, rel=1e-3)
     given = ao.solve(scn, warm_start=start, prior=_far_chain(scn), time_limit=60, options=options)
-    assert given.solver["prior"] == "given"
+    assert given.solver.prior == "given"
 
 
 def test_a_start_without_proposals_is_one_ranked_proposal():
     scn = wall_scenario()
     res = ao.solve(scn, warm_start=ao.StraightLineStart(), time_limit=60)
     assert res.feasible
-    assert res.solver["gate"]["learned_estimate_m"] is None
+    assert res.solver.gate.learned_estimate_m is None
 
 
 @pytest.mark.parametrize("bad, match", [
@@ -169,17 +169,17 @@ def test_a_chain_that_passed_the_gate_is_adjusted_where_its_certificate_leaves_r
     never = ao.solve(scn, time_limit=60, options=ao.RefineOptions(adjust_below_share=0.0))
     always = ao.solve(scn, time_limit=60, options=ao.RefineOptions(adjust_below_share=1.0))
     for res in (never, always):
-        assert res.feasible and not res.solver["topology_search"], res.solver
-    assert "adjusted" not in never.solver["winner"]
-    assert always.solver["winner"].endswith("+ adjusted")
-    assert always.solver["nlp_solves"] > never.solver["nlp_solves"]
+        assert res.feasible and not res.solver.topology_search, res.solver
+    assert "adjusted" not in never.solver.winner
+    assert always.solver.winner.endswith("+ adjusted")
+    assert always.solver.nlp_solves > never.solver.nlp_solves
     assert always.metrics.c_bot_bps > never.metrics.c_bot_bps
 
     scn = ao.split_scenarios("planning-test")[8]
     short = ao.solve(scn, time_limit=60, options=ao.RefineOptions(adjust_below_share=0.0))
     default = ao.solve(scn, time_limit=60)
-    assert short.solver["certified_capacity_share"] < 0.99 and not short.solver["topology_search"]
-    assert default.solver["winner"].endswith("+ adjusted")
+    assert short.solver.bounds.certified_capacity_share < 0.99 and not short.solver.topology_search
+    assert default.solver.winner.endswith("+ adjusted")
     assert default.metrics.c_bot_bps > short.metrics.c_bot_bps
 
 
@@ -231,9 +231,9 @@ def test_the_pipeline_orders_by_the_starts_probabilities_and_checks_them(wall_op
             return ao.Proposals(np.stack([self.first, self.second]), ("a", "b"), None, self.probabilities)
 
     res = ao.solve(scn, warm_start=_Believing(np.array([0.2, 0.8])), time_limit=60)
-    assert res.solver["proposal_order"] == [1, 0]
+    assert res.solver.proposal_order == [1, 0]
     same = ao.solve(scn, warm_start=_Believing(None), time_limit=60)
-    assert same.solver["proposal_order"] == [0, 1]
+    assert same.solver.proposal_order == [0, 1]
     for bad in (np.array([0.5]), np.array([1.5, -0.5]), np.array([np.nan, 0.5])):
         with pytest.raises(ao.InputError) as err:
             ao.solve(scn, warm_start=_Believing(bad), time_limit=60)
@@ -262,7 +262,7 @@ def test_the_pipeline_polishes_proposals_in_geometric_order_unless_told_not_to(w
     scn, cert = wall_optimum
     start = _Ranked(ao.straight_chain(scn)[1:-1], cert.chain[1:-1], None)   # through the wall, ranked first
     res = ao.solve(scn, warm_start=start, time_limit=60)
-    assert res.solver["proposal_order"] == [1, 0]
+    assert res.solver.proposal_order == [1, 0]
     kept = ao.solve(scn, warm_start=start, time_limit=60, options=ao.RefineOptions(rank_violation_weight=None))
     assert "proposal_order" not in kept.solver
     for bad in (-0.1, float("inf"), True, "0.3"):

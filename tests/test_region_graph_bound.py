@@ -116,14 +116,14 @@ def test_the_pipeline_stops_at_a_region_graph_certificate_that_the_exact_model_c
     relaxation could only do at the gate's looser threshold."""
     scn = ao.split_scenarios("val")[3]
     res = ao.solve(scn, time_limit=60)
-    assert res.feasible and res.solver["gate"]["passed_by"] == "region-graph bound (certified for the corridor model)"
-    assert res.solver["topology_search"] is False and res.solver["relaxation_checks"] == []
-    threshold = res.solver["bound_m"]["region_graph"]
+    assert res.feasible and res.solver.gate.passed_by == "region-graph bound (certified for the corridor model)"
+    assert res.solver.topology_search is False and res.solver.bounds.relaxation_checks == []
+    threshold = res.solver.bounds.region_graph_m
     d = res.metrics.d_max_m
     capacity = scn.channel.capacity_bps
     assert threshold < d and capacity(d) >= (1 - RefineOptions().quality_slack) * capacity(threshold) * (1 - 1e-9)
-    assert res.solver["certified_capacity_share"] >= 1 - RefineOptions().quality_slack - 1e-9
-    assert any(c["certified"] and c["threshold_m"] == threshold for c in res.solver["region_graph_checks"])
+    assert res.solver.bounds.certified_capacity_share >= 1 - RefineOptions().quality_slack - 1e-9
+    assert any(c["certified"] and c["threshold_m"] == threshold for c in res.solver.bounds.region_graph_checks)
     # exact on the model: no chain with every hop at most the threshold
     problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
     sol = solve_corridor_problem(ao.reach_pruned(problem, threshold), "highs", time_limit=60,

@@ -57,15 +57,15 @@ def certified_val_map():
 
 def test_the_pipeline_stops_at_a_relaxation_certificate_that_the_exact_model_confirms(certified_val_map):
     scn, res = certified_val_map
-    assert res.feasible and res.solver["gate"]["passed_by"] == "relaxation bound (certified for the corridor model)"
-    assert res.solver["topology_search"] is False
-    threshold = res.solver["bound_m"]["relaxation"]
+    assert res.feasible and res.solver.gate.passed_by == "relaxation bound (certified for the corridor model)"
+    assert res.solver.topology_search is False
+    threshold = res.solver.bounds.relaxation_m
     d = res.metrics.d_max_m
     assert threshold < d
     # the bound it records is what the gate asks of it: the chain's capacity within the slack
     capacity = scn.channel.capacity_bps
     assert capacity(d) >= (1 - RefineOptions().quality_slack) * capacity(threshold) * (1 - 1e-9)
-    assert res.solver["certified_capacity_share"] >= 1 - RefineOptions().quality_slack - 1e-9
+    assert res.solver.bounds.certified_capacity_share >= 1 - RefineOptions().quality_slack - 1e-9
     # HiGHS, exact on the model: no chain with every hop at most the threshold
     problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
     sol = solve_corridor_problem(reach_pruned(problem, threshold), "highs", time_limit=60,
@@ -89,8 +89,8 @@ def test_without_the_relaxation_the_gate_does_not_pass_there(certified_val_map):
     scn, _ = certified_val_map
     res = ao.solve(scn, time_limit=60, options=RefineOptions(relaxation_bound=False, region_graph_bound=False,
                                                              topology_steps=()))
-    assert res.solver["gate"]["passed_by"] != "relaxation bound (certified for the corridor model)"
-    assert res.solver["bound_m"]["relaxation"] is None and res.solver["relaxation_checks"] == []
+    assert res.solver.gate.passed_by != "relaxation bound (certified for the corridor model)"
+    assert res.solver.bounds.relaxation_m is None and res.solver.bounds.relaxation_checks == []
 
 
 def test_the_option_and_the_threshold_are_checked():
@@ -160,6 +160,6 @@ def test_the_record_keeps_the_pass_that_stopped_the_search():
     longer = _cand(11.0 * (1 + 1e-6))
     assert gate.passed_by(longer, costly=False) is None
     gate.record(solver, longer)
-    assert solver["gate"]["passed_by"] == "relaxation bound (certified for the corridor model)"
-    assert solver["certified_capacity_share"] < 1 - gate.slack
-    assert solver["bound_m"]["relaxation"] == calls[0]
+    assert solver.gate.passed_by == "relaxation bound (certified for the corridor model)"
+    assert solver.bounds.certified_capacity_share < 1 - gate.slack
+    assert solver.bounds.relaxation_m == calls[0]

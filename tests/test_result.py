@@ -15,7 +15,7 @@ def test_result_json_round_trip(wall, tmp_path):
     again = ao.Result.load(path)
     assert again.method == "hand" and again.status is ao.Status.FEASIBLE
     assert np.array_equal(again.chain, res.chain) and again.metrics == m
-    assert again.timings_s == {"total": 0.5} and again.solver == {"iterations": 3}
+    assert again.timings_s == {"total": 0.5} and again.solver.to_dict() == {"iterations": 3}
     data = json.loads(path.read_text())
     assert data["status"] == "feasible" and data["metrics"]["constraints"]["los"] is True
     assert ao.Result.from_json(res.to_json()).metrics == m

@@ -63,10 +63,10 @@ def test_solve_returns_a_verified_result_on_a_small_map(planner):
     assert res.status is ao.Status.FEASIBLE, res.message
     again = ao.evaluate(scn, res.chain)
     assert again.feasible and again.c_bot_bps == pytest.approx(res.metrics.c_bot_bps)
-    assert res.solver["planner"] == planner and res.solver["exact"] and res.solver["tree_vertices"] >= 2
-    assert res.solver["path_length_m"] > 0 and res.timings_s[planner] > 0
+    assert res.solver.method_stats["planner"] == planner and res.solver.method_stats["exact"] and res.solver.method_stats["tree_vertices"] >= 2
+    assert res.solver.method_stats["path_length_m"] > 0 and res.timings_s[planner] > 0
     if planner == "rrt-star":   # anytime: it spends its planning time
-        assert res.solver["plan_time_s"] >= 0.5
+        assert res.solver.method_stats["plan_time_s"] >= 0.5
 
 
 @pytest.mark.parametrize("planner", PLANNERS)
@@ -86,7 +86,7 @@ def test_the_same_seed_gives_the_same_path(planner):
 def test_solve_is_reproducible_for_a_seed():
     scn = wall_scenario()
     a, b = (ao.solve(scn, method="rrt", time_limit=20, rng=3, method_options={"plan_time": 1.0}) for _ in range(2))
-    assert a.solver["ompl_seed"] == b.solver["ompl_seed"]
+    assert a.solver.method_stats["ompl_seed"] == b.solver.method_stats["ompl_seed"]
     assert np.array_equal(a.chain, b.chain)
 
 
@@ -95,7 +95,7 @@ def test_an_enclosed_gateway_gives_a_status_not_an_exception(planner):
     scn = enclosed_gateway_scenario()
     res = ao.solve(scn, method=planner, time_limit=10, rng=0, method_options={"plan_time": 0.3})
     assert res.status is ao.Status.TIMEOUT and res.chain is None
-    assert "no exact path" in res.message and res.solver["exact"] is False
+    assert "no exact path" in res.message and res.solver.method_stats["exact"] is False
     path, stats = baselines.plan_rrt(scn, planner, np.random.default_rng(0), 30.0, max_checks=200)
     assert path is None and stats["ended_by"] == "checks" and stats["motion_checks"] >= 200
 

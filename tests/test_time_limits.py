@@ -66,7 +66,7 @@ scn = ao.import_cityjson(ao.shipped_city("delft"))
 for method in ("arm2air", "micp", "nlp"):
     res = ao.solve(scn, method=method, time_limit=0.05)
     print(json.dumps({"method": method, "status": res.status.value, "message": res.message,
-                      "ran_out_in": res.solver.get("ran_out_in"), "chain": res.chain is not None,
+                      "ran_out_in": res.solver.ran_out_in, "chain": res.chain is not None,
                       "stages": sorted(res.timings_s)}))
 """
 

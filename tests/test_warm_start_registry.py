@@ -96,8 +96,8 @@ def test_a_cold_default_start_is_not_loaded_when_less_than_its_allowance_is_left
     loads = _cold_registry(monkeypatch)
     res = ao.solve(wall_scenario(), method="nlp", time_limit=ao.COLD_LOAD_ALLOWANCE_S / 2)
     assert loads == []
-    assert "not loaded in this process" in res.solver["warm_start_fallback"], res.solver
-    assert res.solver["warm_start"] == ao.CoarseChainStart.name
+    assert "not loaded in this process" in res.solver.warm_start_fallback, res.solver
+    assert res.solver.warm_start == ao.CoarseChainStart.name
     assert res.feasible
 
 

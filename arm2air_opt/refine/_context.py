@@ -2,7 +2,8 @@
 
 A method is a function ``method(ctx: SolveContext) -> Result``. The context holds the
 scenario, its cached corridors and corridor problem, the caller's warm start and prior, a
-seeded RNG, the deadline, per-stage timings and solver statistics, and the three steps that
+seeded RNG, the deadline, per-stage timings and the record of what the solve did
+(``record``, a ``SolveRecord``), and the three steps that
 every method shares: ``polish`` (the refinement NLP from a chain), ``verify`` (the exact
 verifier) and ``result`` (the verified ``Result``). Baselines and the paper's pipeline are
 written against it alike, so they get the same budget, constraints and verifier.
@@ -23,6 +24,7 @@ from ..corridors._corridors import Corridors, free_space_corridors
 from ..model._corridor_model import CorridorProblem, build_corridor_problem, nearest_assignment
 from ..model.backends import CorridorSolution, solve_corridor_problem
 from ..scene._metrics import Metrics, as_chain, evaluate
+from ..scene._record import SolveRecord
 from ..scene._result import Result, Status
 from ..scene._scenario import Scenario
 from ._nlp import NLPSolution, refinement_nlp
@@ -89,7 +91,7 @@ class SolveContext:
         self.start = time.perf_counter()
         self.deadline = self.start + self.time_limit
         self.timings: dict[str, float] = {}
-        self.solver: dict = {"nlp_solves": 0, "nlp_iterations": 0}
+        self.record = SolveRecord(nlp_solves=0, nlp_iterations=0)
         self.prior_relays = None
         if prior is not None:
             with within("prior"):
@@ -103,6 +105,11 @@ class SolveContext:
         self.best_seen: Candidate | None = None
 
     # -- the clock -------------------------------------------------------------------------
+
+    @property
+    def solver(self) -> SolveRecord:
+        """The record under its former name (a dict then); ``record`` is the one to use."""
+        return self.record
 
     def left(self) -> float:
         """Seconds left of the time limit (negative once it has passed)."""
@@ -134,8 +141,8 @@ class SolveContext:
             with self.timed("corridors"):
                 self._corridors = free_space_corridors(self.scenario, method=self.options.corridor_method,
                                                        deadline=self.deadline)
-        self.solver.setdefault("regions", self._corridors.n_regions)
-        self.solver.setdefault("corridor_kind", self._corridors.kind)
+        self.record.regions = self._corridors.n_regions
+        self.record.corridor_kind = self._corridors.kind
         return self._corridors
 
     @property
@@ -159,7 +166,7 @@ class SolveContext:
     def warm_proposals(self) -> Proposals:
         """The caller's warm start (default: the registered best start), proposed once. A
         default start that cannot serve this scenario (a learned model made for fewer relays,
-        say) gives way to the coarse grid chain, and ``solver["warm_start_fallback"]`` says
+        say) gives way to the coarse grid chain, and ``record.warm_start_fallback`` says
         why; a start the caller gave is the caller's to fix, so its errors are raised. So does
         a default start not yet loaded in this process when less than ``COLD_LOAD_ALLOWANCE_S``
         is left: the first load (imports) cannot keep a deadline."""
@@ -170,7 +177,7 @@ class SolveContext:
                 elif not default_warm_start_loaded() and self.left() < COLD_LOAD_ALLOWANCE_S:
                     # Its first load cannot be interrupted and would overrun the deadline.
                     start = CoarseChainStart()
-                    self.solver["warm_start_fallback"] = (
+                    self.record.warm_start_fallback = (
                         f"the default start is not loaded in this process and {max(self.left(), 0):.2f} s are "
                         f"left (its first load takes seconds; ao.default_warm_start() loads it beforehand)")
                 else:
@@ -180,10 +187,11 @@ class SolveContext:
                 except Exception as exc:
                     if self._warm_start is not None:
                         raise
-                    self.solver["warm_start_fallback"] = f"{getattr(start, 'name', type(start).__name__)}: {exc}"
+                    self.record.warm_start_fallback = f"{getattr(start, 'name', type(start).__name__)}: {exc}"
                     start = CoarseChainStart()
                     self._warm = propose_all(start, self.scenario)
-            self.solver.setdefault("warm_start", getattr(start, "name", type(start).__name__))
+            if self.record.warm_start is None:
+                self.record.warm_start = getattr(start, "name", type(start).__name__)
         return self._warm
 
     def chain(self, relays: np.ndarray) -> np.ndarray:
@@ -229,9 +237,7 @@ class SolveContext:
         self.out_of_time("the NLP polish")     # IPOPT is then refused at once; the Result says timeout
         with self.timed("nlp"):
             sol = self._nlp.solve(self.scenario, start, prior, A, b, self.options.weights, time_limit=self.left())
-        self.solver["nlp_solves"] += 1
-        self.solver["nlp_iterations"] += sol.iterations
-        self.solver.setdefault("nlp_status", []).append(sol.return_status)
+        self.record.count_nlp(sol.iterations, sol.return_status)
         relays = sol.relays if sol.relays is not None else start
         return self.verify(label, relays, prior, assignment, sol)
 
@@ -255,7 +261,7 @@ class SolveContext:
         with self.timed("mi"):
             sol = solve_corridor_problem(problem, backend, form=self.options.mi_form,
                                          time_limit=max(limit, 0.05), options=options, compact=compact)
-        self.solver.setdefault("mi", []).append(sol.to_dict())
+        self.record.mi = [*(self.record.mi or []), sol.to_dict()]
         return sol
 
     def no_region_result(self) -> Result | None:
@@ -277,17 +283,17 @@ class SolveContext:
             message = (message + "; " if message else "") + f"kept the best feasible chain met: {self.best_seen.label}"
             best = self.best_seen
         if self._ran_out is not None:
-            self.solver["ran_out_in"] = self._ran_out
+            self.record.ran_out_in = self._ran_out
             note = f"the time limit of {self.time_limit:g} s ran out during {self._ran_out}"
             message = note + ("; " + message if message else "")
             status_if_ok = fail_status = Status.TIMEOUT
         method = self.method
         if best is None:
-            return Result(method, fail_status, None, None, dict(self.timings), self.solver,
+            return Result(method, fail_status, None, None, dict(self.timings), self.record,
                           message or "no chain was found")
         if best.feasible:
-            return Result(method, status_if_ok, best.chain, best.metrics, dict(self.timings), self.solver,
+            return Result(method, status_if_ok, best.chain, best.metrics, dict(self.timings), self.record,
                           message or f"best candidate: {best.label}")
         why = "; ".join(best.metrics.violations(self.scenario)[:3])
-        return Result(method, fail_status, best.chain, best.metrics, dict(self.timings), self.solver,
+        return Result(method, fail_status, best.chain, best.metrics, dict(self.timings), self.record,
                       (message + "; " if message else "") + f"best chain fails the verifier: {why}")

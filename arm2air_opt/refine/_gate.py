@@ -8,6 +8,7 @@ from collections.abc import Callable
 from ..bounds._region_graph import RegionGraphBound
 from ..bounds._relaxation import RelaxationBound
 from ..scene._metrics import straight_line_bound
+from ..scene._record import BoundsRecord, GateRecord, SolveRecord
 from ..scene._scenario import Scenario
 from ._context import Candidate
 
@@ -156,21 +157,22 @@ class QualityGate:
             return "learned estimate (uncertified)"
         return None
 
-    def record(self, solver: dict, best: Candidate | None) -> None:
+    def record(self, record: SolveRecord, best: Candidate | None) -> None:
+        """Write the gate's decision and the bounds it computed into ``record``."""
         passed = self.passed_by(best, costly=False) or self.decided
-        solver["bound_m"] = {"straight_line": self.straight_line_m, "detour": self.detour_m,
-                             "region_graph": self.region_graph_m, "relaxation": self.relaxation_m}
         feasible = best is not None and best.feasible
         d = best.metrics.d_max_m if feasible else None
-        solver["gap_to_straight_line_bound"] = d / self.straight_line_m - 1.0 if feasible else None
-        solver["gap_to_certified_bound"] = d / self.certified_m - 1.0 if feasible else None
-        # the bottleneck is at least this share of the optimum's (certified)
-        solver["certified_capacity_share"] = self.certified_share(best) if feasible else None
-        solver["region_graph_checks"] = [{"threshold_m": c.threshold_m, "certified": c.certified,
-                                          "emptied_hop": c.emptied_hop, "sweeps": c.sweeps}
-                                         for c in self._graph_checks.values()]
-        solver["relaxation_checks"] = [{"threshold_m": c.threshold_m, "certified": c.certified, "reason": c.reason,
-                                        "relaxed_m": c.relaxed_m} for c in self._relaxed.values()]
-        solver["gate"] = {"passed_by": passed, "learned_estimate_m": self.estimate_m,
-                          "gap_to_learned_estimate": d / self.estimate_m - 1.0 if feasible and self.estimate_m else None}
-
+        record.bounds = BoundsRecord(
+            straight_line_m=self.straight_line_m, detour_m=self.detour_m, region_graph_m=self.region_graph_m,
+            relaxation_m=self.relaxation_m,
+            certified_capacity_share=self.certified_share(best) if feasible else None,
+            gap_to_straight_line_bound=d / self.straight_line_m - 1.0 if feasible else None,
+            gap_to_certified_bound=d / self.certified_m - 1.0 if feasible else None,
+            region_graph_checks=[{"threshold_m": c.threshold_m, "certified": c.certified,
+                                  "emptied_hop": c.emptied_hop, "sweeps": c.sweeps}
+                                 for c in self._graph_checks.values()],
+            relaxation_checks=[{"threshold_m": c.threshold_m, "certified": c.certified, "reason": c.reason,
+                                "relaxed_m": c.relaxed_m} for c in self._relaxed.values()])
+        record.gate = GateRecord(
+            passed_by=passed, learned_estimate_m=self.estimate_m,
+            gap_to_learned_estimate=d / self.estimate_m - 1.0 if feasible and self.estimate_m else None)

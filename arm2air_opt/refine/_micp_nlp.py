@@ -32,13 +32,14 @@ def micp(ctx: SolveContext) -> Result:
     # (which knows no pairwise separation) is then polished into a chain, not refused.
     reserve = min(_POLISH_RESERVE * ctx.time_limit, _POLISH_RESERVE_MAX_S)
     sol = ctx.mi(ctx.problem, backend, time_limit=ctx.left() - reserve)
-    ctx.solver["backend"] = backend
-    ctx.solver["certified"] = sol.status is Status.OPTIMAL and backend != "gcs"
+    rec = ctx.record
+    rec.backend = backend
+    rec.certified = sol.status is Status.OPTIMAL and backend != "gcs"
     if sol.objective is not None:
-        ctx.solver["mi_longest_hop_m"] = sol.objective
-        ctx.solver["mi_bottleneck_bps"] = float(ctx.scenario.channel.capacity_bps(sol.objective))
+        rec.mi_longest_hop_m = sol.objective
+        rec.mi_bottleneck_bps = float(ctx.scenario.channel.capacity_bps(sol.objective))
     if sol.bound is not None:
-        ctx.solver["mi_bound_m"] = sol.bound
+        rec.mi_bound_m = sol.bound
     if sol.relays is None:
         return ctx.result(None, fail_status=sol.status, message=f"{backend}: {sol.message}")
     prior = sol.relays if prior is None else prior

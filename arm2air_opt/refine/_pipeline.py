@@ -19,7 +19,7 @@ Methods (by name):
   that is the best so far, and the corridor model's convex relaxation, ``_relaxation_bound``,
   solved once every proposal is polished and again after each topology step that gains), or within
   ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
-  uncertified, and only once every proposal is polished; ``solver["gate"]`` says which).
+  uncertified, and only once every proposal is polished; ``Result.solver.gate`` says which).
   When no candidate passes, even after endpoint adjustment of the best one, a topology
   search solves the corridor model restricted to regions near the best chain, the caller's
   prior and the coarse grid route (their own regions and one ring of neighbours), for a
@@ -123,7 +123,7 @@ def arm2air(ctx: SolveContext) -> Result:
     # near its own start (a hypothesis on the other side of a block is not pulled back across).
     given = ctx.prior_relays
     prior = given if given is not None else warm
-    ctx.solver["prior"] = "given" if given is not None else "each candidate's own start"
+    ctx.record.prior = "given" if given is not None else "each candidate's own start"
 
     def detour(reference_m: float) -> float:
         with ctx.timed("detour_bound"):
@@ -183,10 +183,10 @@ def arm2air(ctx: SolveContext) -> Result:
         # the test maps' search maps).
         if gate.passed_by(best, learned=tried >= len(proposals.relays), costly=tried == len(proposals.relays)):
             break
-    ctx.solver["candidates_polished"] = tried - screen.skipped
-    ctx.solver["candidates_screened_out"] = screen.skipped
-    ctx.solver["candidates_repaired"] = repaired
-    ctx.solver["topology_search"] = False
+    ctx.record.candidates_polished = tried - screen.skipped
+    ctx.record.candidates_screened_out = screen.skipped
+    ctx.record.candidates_repaired = repaired
+    ctx.record.topology_search = False
     if not gate.passed_by(best, costly=False):
         best = _adjust(ctx, best, screen)      # a few polishes, where a search costs seconds
     # Not the relaxation again here: solved again for a chain a little better than the one it
@@ -194,7 +194,7 @@ def arm2air(ctx: SolveContext) -> Result:
     # each); after a topology step that gains it may pass (5 of the 9 maps searched there).
     # It is solved here only where no hypothesis gave a feasible chain to solve it for.
     if not gate.passed_by(best, costly=not gate.relaxation_tried, deep=True) and not ctx.out_of_time("candidates"):
-        ctx.solver["topology_search"] = True
+        ctx.record.topology_search = True
         # Near the best chain (else the warm start) and the caller's prior, if any. Not the
         # warm start besides: it is one of the candidates the best chain already stands for
         # (validation split: the same 30/30 within 1 % without it).
@@ -232,13 +232,13 @@ def arm2air(ctx: SolveContext) -> Result:
             best = better(best, found)
             if gate.passed_by(best) or not gained:
                 break           # good enough, or the neighbourhood holds nothing better
-    if not ctx.solver["topology_search"]:
+    if not ctx.record.topology_search:
         gate.firm_up(best, opts.adjust_below_share)
-    if ctx.solver["topology_search"] or gate.certified_share(best) < opts.adjust_below_share:
+    if ctx.record.topology_search or gate.certified_share(best) < opts.adjust_below_share:
         best = _adjust(ctx, best, screen)
     if best is not None:
-        ctx.solver["winner"] = best.label
-        gate.record(ctx.solver, best)
+        ctx.record.winner = best.label
+        gate.record(ctx.record, best)
     return ctx.result(best)
 
 
@@ -297,12 +297,12 @@ def proposal_order(problem: CorridorProblem, chains, probabilities=None, options
 
 def _in_proposal_order(ctx: SolveContext, proposals: Proposals, screen: _Screen) -> Proposals:
     """The proposals, most promising first by ``proposal_order`` (the start's own rank breaks
-    ties); ``solver["proposal_order"]`` lists their indices in the start's rank."""
+    ties); ``record.proposal_order`` lists their indices in the start's rank."""
     if ctx.options.rank_violation_weight is None or len(proposals.relays) < 2:
         return proposals
     order = proposal_order(ctx.problem, [ctx.chain(r) for r in proposals.relays], proposals.probabilities,
                            ctx.options, bound_of=screen.bound)
-    ctx.solver["proposal_order"] = [int(i) for i in order]
+    ctx.record.proposal_order = [int(i) for i in order]
     return replace(proposals, relays=proposals.relays[order], labels=tuple(proposals.labels[i] for i in order),
                    probabilities=None if proposals.probabilities is None else proposals.probabilities[order])
 

@@ -18,6 +18,7 @@ from ._metrics import (
     straight_line_bound,
 )
 from ._pointcloud import obstacle_point_cloud
+from ._record import BOUND_MODELS, BoundsRecord, GateRecord, SolveRecord
 from ._result import Result, Status
 from ._scenario import (
     CLEARANCE_PER_RANGE,
@@ -55,6 +56,10 @@ __all__ = [
     "obstacle_point_cloud",
     "Result",
     "Status",
+    "SolveRecord",
+    "GateRecord",
+    "BoundsRecord",
+    "BOUND_MODELS",
     "Provenance",
     "Scenario",
     "Workspace",

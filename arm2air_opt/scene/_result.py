@@ -18,6 +18,7 @@ import numpy as np
 from .._errors import InputError
 from .._validate import numeric_leaves, read_json
 from ._metrics import Metrics
+from ._record import SolveRecord
 
 __all__ = ["Status", "Result"]
 
@@ -49,7 +50,7 @@ class Result:
     chain: np.ndarray | None
     metrics: Metrics | None
     timings_s: dict[str, float] = field(default_factory=dict)
-    solver: dict = field(default_factory=dict)
+    solver: SolveRecord = field(default_factory=SolveRecord)    # a dict is read as its JSON form
     message: str = ""
 
     def __post_init__(self) -> None:
@@ -59,6 +60,10 @@ class Result:
             raise InputError("status", self.status.value, "a chain that fails the verifier cannot be reported feasible")
         if self.chain is not None:
             object.__setattr__(self, "chain", np.array(self.chain, dtype=float))
+        if isinstance(self.solver, dict):
+            object.__setattr__(self, "solver", SolveRecord.from_dict(self.solver))
+        elif not isinstance(self.solver, SolveRecord):
+            raise InputError("solver", type(self.solver).__name__, "must be a SolveRecord or its JSON form (a dict)")
 
     @property
     def feasible(self) -> bool:
@@ -71,7 +76,7 @@ class Result:
             "chain": None if self.chain is None else self.chain.tolist(),
             "metrics": None if self.metrics is None else self.metrics.to_dict(),
             "timings_s": dict(self.timings_s),
-            "solver": self.solver,
+            "solver": self.solver.to_dict(),
             "message": self.message,
         }
 
