@@ -168,7 +168,12 @@ def test_mutated_scenarios_are_accepted_or_raise_scenario_error(ops):
     except ao.ScenarioError as err:
         _check_error(err)
         return
-    # accepted: a scenario like any other, within the documented bounds
+    _check_accepted_scenario(scn)
+
+
+def _check_accepted_scenario(scn: ao.Scenario) -> None:
+    """An accepted scenario is one like any other: within the documented bounds, written and
+    read back unchanged, and its straight chain can be verified."""
     assert 1 <= scn.relays <= ao.MAX_RELAYS and 0 < scn.r_max <= ao.MAX_LENGTH_M
     assert len(scn.buildings) <= ao.MAX_BUILDINGS
     with _quiet():
@@ -212,7 +217,14 @@ def test_mutated_scenario_files_are_accepted_or_raise_scenario_error(edits):
         except ao.ScenarioError as err:
             _check_error(err)
             return
-    assert isinstance(scn, ao.Scenario)
+    _check_accepted_scenario(scn)
+    # the file holds the JSON text as written (edits add ASCII and U+FFFD only): the dict reader's
+    # scenario, and the unedited one where the edits left the JSON value as it was
+    data = json.loads(text)
+    with _quiet():
+        assert ao.scenario_from_dict(data) == scn
+    if data == json.loads(SCENARIO_TEXT):
+        assert scn == SCENARIO
 
 
 @FUZZ_FILES
@@ -275,15 +287,46 @@ def test_mutated_results_are_accepted_or_raise_input_error(ops):
     except ao.InputError as err:
         _check_error(err)
         return
-    assert isinstance(res.status, ao.Status)
-    assert res.chain is None or (res.chain.ndim == 2 and res.chain.shape[1] == 3 and np.all(np.isfinite(res.chain)))
+    # accepted: the fields as given, and a Result that keeps the verifier's promise
+    assert res.status is ao.Status(data["status"].lower()) and res.method == data["method"]
+    assert res.message == data.get("message", "") and res.timings_s == data.get("timings_s", {})
+    if data["chain"] is None:
+        assert res.chain is None
+    else:
+        assert res.chain.ndim == 2 and len(res.chain) >= 2 and res.chain.shape[1] == 3
+        assert np.all(np.isfinite(res.chain)) and np.array_equal(res.chain, np.array(data["chain"], dtype=float))
+    if res.metrics is not None:
+        hops = len(res.metrics.chain) - 1
+        assert res.metrics.hop_dist_m.shape == res.metrics.hop_los.shape == (hops,)
+        if res.status in (ao.Status.OPTIMAL, ao.Status.FEASIBLE):   # never a failed chain reported feasible
+            assert res.metrics.feasible
     try:
         json.dumps(data)
     except (ValueError, RecursionError):  # an int beyond the digit limit, or deep nesting under a key
         return  # that the reader ignores: no JSON file could hold this dict
-    again = ao.Result.from_json(res.to_json())  # what was read can be written and read back
+    if any(isinstance(t, float) and not math.isfinite(t) for t in res.timings_s.values()):
+        return  # cannot be read back: the library bug that the xfail test below reproduces
+    text = res.to_json()
+    again = ao.Result.from_json(text)  # what was read can be written and read back, unchanged
     assert again.status is res.status and again.method == res.method
     assert (again.chain is None) == (res.chain is None) and (again.metrics is None) == (res.metrics is None)
+    assert again.to_json() == text
+
+
+@pytest.mark.xfail(strict=True, raises=ao.InputError,
+                   reason="library bug: Result.from_dict accepts a non-finite timing (JSON's NaN, Infinity), "
+                          "to_json writes it as the string 'nan'/'inf', and from_dict refuses that string")
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_a_non_finite_timing_is_refused_or_survives_the_round_trip(value):
+    data = copy.deepcopy(RESULT_DICT)
+    data["timings_s"]["total"] = value
+    try:
+        res = ao.Result.from_json(json.dumps(data))
+    except ao.InputError as err:    # refused on reading: as good as a round trip
+        assert err.field == "result.timings_s.total"
+        return
+    again = ao.Result.from_json(res.to_json())
+    assert again.to_json() == res.to_json()
 
 
 @pytest.fixture(scope="module")

@@ -159,8 +159,12 @@ def test_planning_is_reproducible_and_failures_are_outcomes():
     assert checker.in_collision(hit)[0]
     assert plan_motion(checker, hit, goal, seed=1).status == "invalid_start"
     assert plan_motion(checker, start, hit, seed=1).status == "invalid_goal"
-    out = plan_motion(checker, start, goal, seed=1, max_checks=5)
-    assert out.status in ("no_path", "ok") and (out.ok or out.path.shape == (0, 6))
+    # a budget of one check: the start's own validity check spends it before the first sample
+    out = plan_motion(checker, start, goal, seed=1, max_checks=1, resolution=0.04)
+    assert out.status == "no_path" and not out.ok and out.path.shape == (0, 6) and out.vertices == 0
+    assert out.checks >= 1                                  # the budget ended it, not the time limit
+    # any path from start to goal checks at least its max-norm length / resolution configurations
+    assert out.checks < np.max(np.abs(goal - start)) / 0.04
     with pytest.raises(ao.InputError) as err:
         plan_motion(checker, start, goal, seed=1, planner="prm")
     assert err.value.field == "planner"
@@ -184,7 +188,20 @@ def test_dataset_content(tiny):
     _, data = tiny
     assert len(data) == 40 and data.points.shape == (40, 9, 3) and data.points.dtype == np.float64
     assert data.arm_names == ("panda", "ur5")
-    assert isinstance(PlannedArmSource(), SkeletonSource)
+    source = PlannedArmSource()
+    assert isinstance(source, SkeletonSource) and source.name == "planned_arm"
+    # the protocol's skeletons(n, rng): n skeletons from one draw of rng, the set generate() makes
+    rng, twin = np.random.default_rng(11), np.random.default_rng(11)
+    drawn = source.skeletons(5, rng)
+    seed = int(twin.integers(0, 2**63 - 1))
+    widest = max(load_arm(a).n_nodes for a in source.arms)  # shorter arms are padded to it
+    assert isinstance(drawn, SkeletonSet) and len(drawn) == 5 and drawn.points.shape == (5, widest, 3)
+    assert drawn.config["seed"] == seed and drawn.config["source"] == source.name
+    assert rng.integers(0, 2**63 - 1) == twin.integers(0, 2**63 - 1)      # one draw taken, no more
+    assert drawn.equal_arrays(source.generate(5, seed))
+    for i in range(len(drawn)):
+        arm = load_arm(drawn.arm_names[drawn.arm[i]])
+        np.testing.assert_allclose(drawn.skeleton(i), joint_positions(arm, drawn.q[i, : arm.dof]), atol=1e-12)
     for i in range(len(data)):
         arm = load_arm(data.arm_names[data.arm[i]])
         k = arm.n_nodes

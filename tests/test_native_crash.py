@@ -20,12 +20,30 @@ def _wall_problem(relays: int = 7):
 
 
 def _check_result(scn: ao.Scenario, res: ao.Result) -> None:
-    assert isinstance(res, ao.Result) and isinstance(res.status, ao.Status)
+    """SCIP ends the solve by itself (its optimum or its time limit), never by a crash or a kill,
+    and the Result says what that end allows: no failed or infeasible status (the city
+    generator proved that a chain exists), a reported chain that verifies, no chain without
+    the backend's solution."""
     mi = res.solver["mi"][0]
-    assert mi["backend"] == "scip"
-    assert "crashed" not in mi["message"], mi["message"]         # SCIP itself no longer dies
-    if res.status in (ao.Status.OPTIMAL, ao.Status.FEASIBLE):
-        assert ao.evaluate(scn, res.chain).feasible
+    assert mi["backend"] == "scip" and "signal" not in mi, mi
+    # a crash reads "scip crashed: ..." and a kill "did not finish within ...": SCIP itself no longer dies
+    assert mi["message"].startswith("SCIP status "), mi["message"]
+    assert mi["status"] in ("optimal", "timeout"), mi
+    assert f"scip: {mi['message']}" in res.message, res.message
+    assert res.status in (ao.Status.OPTIMAL, ao.Status.FEASIBLE, ao.Status.TIMEOUT), res.message
+    assert res.solver["certified"] is (mi["status"] == "optimal")
+    if res.status is ao.Status.OPTIMAL:
+        assert res.solver["certified"]
+    assert res.feasible or res.status is ao.Status.TIMEOUT
+    if res.feasible:                                # whatever the status, the chain verifies
+        m = ao.evaluate(scn, res.chain)
+        assert m.feasible
+        # the straight-line bound holds for every verified chain
+        assert m.d_max_m >= ao.straight_line_bound(scn) * (1 - 1e-9)
+    elif "ran_out_in" not in res.solver:            # a time-out of SCIP's own, not of the polish
+        assert mi["status"] == "timeout"
+    if mi["objective_m"] is None:                   # nothing to polish: no chain at all
+        assert res.status is ao.Status.TIMEOUT and res.chain is None and res.metrics is None
 
 
 def test_the_reproducer_map_gives_a_result():
@@ -83,11 +101,12 @@ def test_solve_reports_a_crashed_backend(monkeypatch):
     scn, _ = _wall_problem()
     monkeypatch.setattr(FAULT, "SIGSEGV")
     res = ao.solve(scn, method="micp", time_limit=20)
-    assert res.solver["mi"][0]["status"] == "failed" and res.solver["mi"][0]["signal"] == "SIGSEGV"
-    assert "SIGSEGV" in res.message
-    assert res.status is not ao.Status.OPTIMAL and not res.solver["certified"]
-    if res.status is ao.Status.FEASIBLE:                        # a chain met along the way, verified
-        assert ao.evaluate(scn, res.chain).feasible
+    mi = res.solver["mi"][0]
+    assert mi["status"] == "failed" and mi["signal"] == "SIGSEGV" and mi["objective_m"] is None
+    # micp verifies nothing before its backend: no chain met along the way to fall back on
+    assert res.status is ao.Status.FAILED and res.chain is None and res.metrics is None
+    assert res.message == f"scip: {mi['message']}" and "crashed" in res.message and "SIGSEGV" in res.message
+    assert res.solver["certified"] is False and "mi_longest_hop_m" not in res.solver
 
 
 @pytest.mark.parametrize("backend", ["scip", "drake-bnb"])

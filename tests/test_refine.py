@@ -366,11 +366,37 @@ def test_a_warm_start_of_the_wrong_shape_is_rejected():
 
 
 def test_default_warm_start_falls_back_to_the_coarse_chain(monkeypatch):
+    from conftest import enclosed_gateway_scenario
+
     import arm2air_opt._warmstart as ws
 
     monkeypatch.setattr(ws, "entry_points", lambda group: [])
     monkeypatch.setattr(ws, "_registered", None)
-    assert isinstance(ws.default_warm_start(), ao.CoarseChainStart)
+    monkeypatch.setattr(ws, "_loaded_once", False)
+    start = ws.default_warm_start()
+    assert isinstance(start, ao.CoarseChainStart) and ws.default_warm_start_loaded()
+    # it proposes the coarse grid chain's relays: a verified chain around the wall
+    scn = wall_scenario()
+    coarse = ao.coarse_chain(scn)
+    assert coarse.status is ao.Status.FEASIBLE
+    relays = start.propose(scn)
+    np.testing.assert_array_equal(relays, coarse.chain[1:-1])
+    assert relays.shape == (scn.relays, 3) and ao.evaluate(scn, ao.as_chain(scn, relays)).feasible
+    # where the grid has no route (a walled-in gateway), the straight line
+    enclosed = enclosed_gateway_scenario()
+    assert ao.coarse_chain(enclosed).chain is None
+    np.testing.assert_array_equal(start.propose(enclosed), ao.straight_chain(enclosed)[1:-1])
+
+    class Broken:                                   # a registered provider that cannot load
+        name = "broken"
+
+        def load(self):
+            raise ImportError("no such module")
+
+    monkeypatch.setattr(ws, "entry_points", lambda group: [Broken()])
+    monkeypatch.setattr(ws, "_registered", None)
+    with pytest.warns(RuntimeWarning, match="'broken' unavailable"):
+        assert isinstance(ws.default_warm_start(), ao.CoarseChainStart)
 
 
 def test_cli_solve_writes_a_result(tmp_path):

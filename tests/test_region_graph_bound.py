@@ -40,10 +40,16 @@ def test_certified_just_below_the_exact_optimum_and_never_at_it(wall_problems, r
     assert not relaxation_bound(problem, 0.95 * optimum).certified
 
 
-def test_a_verified_chain_is_never_certified_away():
+def test_on_the_wall_scene_a_verified_chain_with_each_hop_in_one_region_is_not_certified_away():
+    """The bound is sound for the corridor model's chains, not for every verified chain. The
+    wall scene's hand-made detour is both: verified, and each of its hops in one free region.
+    So the region graph must not certify that no chain of the model keeps every hop within
+    the detour's longest."""
     scn = wall_scenario()
     problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
-    d = float(np.linalg.norm(np.diff(detour_chain(scn), axis=0), axis=1).max())
+    chain = detour_chain(scn)
+    assert ao.evaluate(scn, chain).feasible and ao.infer_assignment(problem, chain) is not None
+    d = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).max())
     assert not region_graph_bound(problem, d).certified
 
 

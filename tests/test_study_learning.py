@@ -116,5 +116,33 @@ def test_ablation_quick_runs_without_a_training_run(tmp_path):
     rows = list(csv.DictReader((out / "results.csv").open()))
     variants = ("full", "no_prior", "no_pcd", "no_lora", "no_commft")
     assert sorted(r["variant"] for r in rows) == sorted(v for v in variants for _ in range(2))
-    assert all(float(r["rmse_m"]) >= 0 for r in rows)
     assert "No Communication FT" in done.stdout
+    # every row recomputed here: its variant's checkpoint and mask, from the full model's prior,
+    # against the teacher of its map (cached by the run)
+    from arm2air_learn import TransformerWarmStart, build_teachers, load_source_library
+
+    full = TransformerWarmStart.from_checkpoint()
+    trained = {v: TransformerWarmStart.from_checkpoint(out / "train" / stage, library=load_source_library())
+               for v, stage in (("no_lora", "pretrain-quick"), ("no_commft", "adapt-quick"))}
+    teachers = build_teachers(ao.split_scenarios("comm-holdout")[:2], "pipeline", workers=1, progress=False)
+    assert sorted({r["seed"] for r in rows}) == sorted(str(t.scenario.provenance.seed) for t in teachers)
+    straight = []
+    for t in teachers:
+        scn, teacher = t.scenario, np.asarray(t.relays)
+        prior = full.prior(scn)
+        preds = {"full": full.predict(scn, prior), "no_prior": full.predict(scn, prior, mask_skeleton=True),
+                 "no_pcd": full.predict(scn, prior, mask_points=True),
+                 **{v: start.predict(scn, prior) for v, start in trained.items()}}
+        ws = scn.workspace
+        # predictions and teachers lie in the workspace's relay box: no relay is further off than its diagonal
+        diagonal = float(np.linalg.norm([*(ws.max[:2] - ws.min[:2]), ws.z_max - ws.z_min]))
+        for r in rows:
+            if r["seed"] == str(scn.provenance.seed):
+                rmse = float(r["rmse_m"])
+                expected = float(np.sqrt(np.mean(np.sum((preds[r["variant"]] - teacher) ** 2, axis=1))))
+                assert rmse == pytest.approx(expected, rel=1e-9), r
+                assert rmse <= diagonal, r
+        straight.append(float(np.sqrt(np.mean(np.sum((ao.straight_chain(scn)[1:-1] - teacher) ** 2, axis=1)))))
+    # the shipped model places relays nearer its teachers than the straight line does (3.54 m
+    # against 4.05 m on these two maps)
+    assert np.mean([float(r["rmse_m"]) for r in rows if r["variant"] == "full"]) < np.mean(straight)
