@@ -12,8 +12,8 @@ to the bottleneck, which falls as the longest hop grows. Every chain the NLP can
 assignment is feasible here, so its longest hop is at least the optimum D*: a candidate
 whose D* is no shorter than a verified chain's longest hop cannot raise the bottleneck, and one
 whose program is infeasible, or whose D* is beyond reach (range or minimum rate), cannot give a
-feasible chain at all (IPOPT takes 100-200 iterations to say so). Solved by Clarabel directly, in
-3-7 ms for seven relays (Delft, Python's assembly included).
+feasible chain at all (where IPOPT takes its many iterations to say so). Solved by Clarabel
+directly, in a few milliseconds.
 """
 
 from __future__ import annotations

@@ -21,15 +21,11 @@ above T. Every step only drops points that no such chain uses, so this holds for
 region; a polytope region (Iris) enters as its bounding box, which keeps the bound valid and
 makes it looser.
 
-Unlike the convex relaxation (``_relaxation_bound``), whose relay may stand in a blend of
+Unlike the convex relaxation (``relaxation_bound``), whose relay may stand in a blend of
 regions, each box here belongs to one region, and a topology must be connected region by
-region. On the 39 test maps (``python -m studies.bench_bounds``), the largest certified
-threshold, as a share of the certified optimum's longest hop, was 0.986 on the loosest map,
-0.996 on the next and 0.9995 the median with 8 sweeps (0.978, 0.995 and 0.999 with 2); the
-relaxation's, at its reach pruning, 0.891, 0.949 and 0.997, above the region graph's (8
-sweeps) on 6 maps, by 0.001-0.003 (the resolution of its bisection being 0.001). A check that certifies took
-1.4 ms (median); one that does not, at the optimum, 5.1 ms with 2 sweeps and 16 ms with 8
-(numpy, one step per hop and direction over the overlapping pairs of allowed regions).
+region: on most test maps the tighter bound of the two, and a check takes milliseconds (numpy,
+one step per hop and direction over the overlapping pairs of allowed regions); both, per map
+and sweep count: ``python -m studies.bench_bounds``.
 Separation between relays, which the model leaves to the NLP, is not used: a bound without
 it is still a bound.
 """

@@ -9,17 +9,13 @@ convex relaxation of the disjunction (the perspective of each region; for box re
 projection, see ``_conic_mip``) and a second-order cone program. If it has no point with
 D <= T, if pruning leaves a hop no region, or if its least D exceeds T, then the corridor
 model has no chain with a longest hop of at most T: its optimum is above T. The pipeline's
-quality gate asks for the T at which a verified chain would be good enough; on 22 of the 39
-test maps this settled it for the pipeline's chain, in 10-60 ms, where the mixed-integer
-search took 0.1-0.2 s to say as much of a neighbourhood. In compact form (each relay end in
-its region's box, the hull's projection on box regions) a check takes 7.7 ms (median of 34 on
-the test maps; at most 19 ms) where the full form, a copy of each relay end per region, took
-18 ms (at most 57).
+quality gate asks for the T at which a verified chain would be good enough, at a fraction of
+the cost of the mixed-integer search of a neighbourhood. The model is written in compact form
+(each relay end in its region's box, the hull's projection on box regions), faster than the
+full form with a copy of each relay end per region.
 
-Rounding the relaxed solution to an assignment, on the maps it did not settle, seldom beat
-the pipeline's chain (each hop to its largest binary: 1 of 17 maps; 30 paths sampled from
-the relaxed flow over the region graph: 3 of 13, in 70-140 ms), so it is not used: here the
-relaxation certifies, it does not search.
+Rounding the relaxed solution to an assignment seldom beat the pipeline's chain, so it is not
+done: here the relaxation certifies, it does not search.
 """
 
 from __future__ import annotations
@@ -84,10 +80,7 @@ def relaxation_bound(problem: CorridorProblem, threshold_m: float) -> Relaxation
     status, z = solve_relaxation(mip)
     if status not in ("solved", "infeasible"):
         # Should Clarabel stall short of its tolerances on the compact form, the full one (a
-        # copy per pair: the same relaxation, conditioned otherwise) is solved instead. At
-        # Clarabel's default regularisation the compact form stalled on 18 of 435 relaxations
-        # and the full one on none of them (on 2 of 428 others); at ours the compact form
-        # stalled on none of either set.
+        # copy per pair: the same relaxation, conditioned otherwise) is solved instead.
         mip = to_conic_mip(pruned, "hull")
         status, z = solve_relaxation(mip)
     if status == "infeasible":
@@ -140,9 +133,8 @@ def solve_relaxation(mip: ConicMIP) -> tuple[str, np.ndarray | None]:
     cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(n_nonneg)] + cones_t
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    # Ten times the default regularisation: at the default, Clarabel stalled short of its
-    # tolerances on 18 of 435 relaxations of the compact form (val, planning-test, comm-holdout,
-    # planning-test-hard at 6 thresholds each), at this setting on none; about 6 % slower.
+    # Ten times the default regularisation: at the default, Clarabel sometimes stalled short of
+    # its tolerances on the compact form.
     settings.static_regularization_constant = 1e-7
     try:
         sol = clarabel.DefaultSolver(sp.csc_matrix((n, n)), np.asarray(mip.c, dtype=float), A, b, cones,

@@ -13,21 +13,13 @@ draw that fails is redrawn deterministically; the number of redraws is kept in
 ``provenance.attempt``.
 
 The ``canyon`` family and its splits (``planning-test-hard``, ``comm-holdout-hard``) exist
-because the other families are easier than the paper's maps: on ``planning-test`` the
-certified optimum (``micp``) has a median bottleneck of 5.17 Mbit/s and a detour ratio
-(chain length over |t - g|) of 1.01-1.04, while the paper's planning table implies chains of
-about 72.7 m whose longest hop is about 9.5 m (3.897 Mbit/s with this channel). A canyon map
-crosses the gateway-target line with walls of tall buildings (above the altitude corridor),
-each with one street gap set off the line, alternately to either side, so every chain
-zig-zags. Its settings (``_CANYON``) were selected by map statistics alone, never by a
-method's result. Criterion: over seeds 900-907 (in no split), the medians of the certified
-optimum's statistics (``studies._mapstats.map_statistics`` of ``micp``, SCIP, 30 s) minimise
-|D_max - 9.55| / 9.55 + |length - 72.719| / 72.719 + the distance of the detour ratio from
-[1.1, 1.2]. Measured (medians; D_max m, length m, detour): 1 wall, gap 4-6 m off the line
-(base metres): 8.61, 68.9, 1.09; 2 walls, 2-3: 8.45, 67.6, 1.06; 2 walls, 3-4 (chosen):
-9.51, 75.9, 1.19 (bottleneck 3.90 Mbit/s); 2 walls, 3.5-4.5: 10.10, 80.4, 1.27; 3 walls,
-1.25-2.25: 9.46, 68.3, 1.08; 1.5-2.5: 9.84, 70.7, 1.11; 1.75-2.75: 10.04, 73.4, 1.15 (the
-first two and the fourth on seeds 900-903 only).
+because the other families are easier than the paper's maps: their certified chains are
+nearly straight, with shorter longest hops than the paper's planning table implies. A canyon
+map crosses the gateway-target line with walls of tall buildings (above the altitude
+corridor), each with one street gap set off the line, alternately to either side, so every
+chain zig-zags. Its settings (``_CANYON``) were selected by map statistics alone, never by a
+method's result: those whose certified optimum comes closest to the paper's longest hop,
+chain length and detour ratio, on seeds in no split (``docs/decisions.md``).
 """
 
 from __future__ import annotations

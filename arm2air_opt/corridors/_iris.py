@@ -25,9 +25,9 @@ _IRIS_ITERATIONS = 2
 _IRIS_TERMINATION = 0.05    # relative ellipsoid volume gain that ends a region's rounds
 _IRIS_REPAIR_M = 1e-3       # m: a face this close to separating a part is pulled in without an LP
 _POLYTOPE_PREFILTER = 20.0  # x margin: how far past its box an inflated polytope may reach
-# Iris costs about 0.5 ms per obstacle (Delft: 78 in the domain, 40 ms a call). It is first
-# given the parts within this distance of its seed, then again with every other part its
-# region meets, until it meets none (see ``grow`` in ``_iris_regions``).
+# Iris's cost grows with its obstacles: it is first given the parts within this distance of its
+# seed, then again with every other part its region meets, until it meets none (see ``grow`` in
+# ``_iris_regions``).
 _IRIS_NEAR_M = 20.0
 
 
@@ -154,8 +154,8 @@ def _iris_regions(scn, margin, cap, target, rng, sample, deadline=None) -> list[
     domain = HPolyhedron.MakeBox(d_lo, d_hi)
     options = IrisOptions()
     options.require_sample_point_is_contained = True
-    # Two separating-plane/ellipsoid rounds per region: on Delft the default (up to 100)
-    # took twice as long for the same measured coverage (95 %) and no better chains.
+    # Two separating-plane/ellipsoid rounds per region: more rounds cost time for no more
+    # coverage (`python -m studies.bench_corridors`).
     options.iteration_limit = _IRIS_ITERATIONS
     options.termination_threshold = _IRIS_TERMINATION
 
@@ -179,8 +179,7 @@ def _iris_regions(scn, margin, cap, target, rng, sample, deadline=None) -> list[
     def grow(seed) -> tuple[np.ndarray, np.ndarray]:
         """Iris from ``seed`` with the parts near it, then again with every other part its
         region meets by more than the repair tolerance, until it meets none: a region free of
-        every part, the same as Iris with all parts gives in 30 of 30 Delft seeds (by volume)
-        at 68-83 % of its time (two measurements)."""
+        every part, as Iris with all parts gives, in less time."""
         box_gap = np.linalg.norm(np.maximum(0.0, np.maximum(part_lo - seed, seed - part_hi)), axis=1)
         given = box_gap < _IRIS_NEAR_M
         while True:

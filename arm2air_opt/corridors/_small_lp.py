@@ -1,9 +1,9 @@
 """Tiny linear programs (a handful of variables, tens of rows) on one reused HiGHS instance.
 
 The corridor builders solve about a thousand such LPs on a real city (Chebyshev centres,
-region adjacency, free boxes, region bounding boxes). ``scipy.optimize.linprog`` spends
-about 1.5 ms on each in option checks and conversions, ten times the solve itself; passing
-the model straight to one ``highspy.Highs`` per process costs about 0.15 ms.
+region adjacency, free boxes, region bounding boxes). ``scipy.optimize.linprog`` spends many
+times the solve itself on each in option checks and conversions, so the model goes straight to
+one ``highspy.Highs`` per process.
 """
 
 from __future__ import annotations

@@ -4,16 +4,13 @@ second-order-cone program, ``ConicMIP``, that every algebraic backend translates
 Each relay end lies in the bounding box of its hop's region by six rows over the binaries
 (``_box_rows``): for a union of boxes that is the projection of the convex hull, so on box maps
 (every generated map) no region needs a face row or a copy, and the big-M and hull forms are
-one model. On the first full comm-holdout map (348 assignments) that is 782 rows where per-face
-big-M rows made 3,283, and 370 variables where the hull's copies made 2,440. The 13 topology
-MILPs of the test maps' searches took 1.31-1.40 s in all where they took 1.44-1.50 s (HiGHS,
-two passes), and Clarabel's relaxations half the time. A face that a region's box does not
-imply (a polytope region) keeps a big-M row, or in hull form a copy of the pair.
+one model, with far fewer rows and variables than per-face big-M rows or the hull's copies. A
+face that a region's box does not imply (a polytope region) keeps a big-M row, or in hull form
+a copy of the pair.
 
 The rows are written a block at a time with numpy (one block per hop, and one for every relay
-end at once), not one row at a time: on the full comm-holdout maps the writer takes about 3 ms
-in either form, where writing row by row took 60-90 ms. The topology search writes a model on
-every call, and the relaxation bound on every check.
+end at once), not one row at a time: the topology search writes a model on every call, and the
+relaxation bound on every check.
 """
 
 from __future__ import annotations
@@ -40,7 +37,7 @@ class ConicMIP:
     relays, ``d`` the longest-hop index, ``y`` the (hop, region) pair of every binary.
     ``lb_implied`` / ``ub_implied`` (bool per variable, or None): the bounds that the rows and
     the other bounds already imply, which a continuous relaxation may leave out (its solver
-    then has fewer rows: 22 ms a solve instead of 30-41 ms on the pipeline's relaxations).
+    then has fewer rows, and is faster).
     ``copy_index`` (C, 3) and ``copy_of`` (C, 3): the hull form's copies of relay ends, each
     the (hop, relay, region) it copies; region -1 stands for all the end's box regions at once.
     """
@@ -196,10 +193,8 @@ def to_conic_mip(problem: CorridorProblem, form: str = "bigm", *, compact: bool 
     face of its own only where that box does not imply it (a polytope region: a big-M row, or
     in hull form a copy of the pair). On box maps the two forms are then one model, with no
     face row and no copy. Otherwise (the default) every face is a big-M row, or every pair a
-    copy in hull form. The relaxation bound takes the compact form (Clarabel in half the time,
-    the same bound); SCIP solved the full model faster on 3 of 4 test maps (8.5, 14.2 and 21.0 s
-    against 9.5, 18.6 and 27.2 s; the fourth 9.2 against 6.5 s), so the mixed-integer backends
-    keep it unless asked.
+    copy in hull form. The relaxation bound takes the compact form (the same bound, faster);
+    the mixed-integer backends keep the full form unless asked, as SCIP solves it faster.
     """
     if form not in FORMS:
         raise InputError("form", form, f"must be one of {list(FORMS)}")

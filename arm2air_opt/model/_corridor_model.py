@@ -155,7 +155,7 @@ def nearest_assignment(problem: CorridorProblem, chain: np.ndarray) -> np.ndarra
     endpoints with the most slack or, where none holds them, the one they violate least,
     such that consecutive hops get regions that share a point. Chosen hop by hop, a repair
     can put hop h and hop h + 1 in regions that do not meet: no relay can then stand in both,
-    and the polish is infeasible by construction (Delft: 5 of 11 polishes). So the regions
+    and the polish is infeasible by construction. So the regions
     are chosen together, by dynamic programming over the hops (Viterbi), with violation
     costing far more than slack earns; where no such sequence exists, hop by hop."""
     return _repair(problem, _hop_slack(problem, chain))

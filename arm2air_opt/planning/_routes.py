@@ -143,8 +143,8 @@ class FreeGrid:
         """The free-cell graph as a scipy csgraph (n_cells x n_cells, edge lengths in m; with
         ``extra_nodes`` more nodes, unjoined, after the cells). Written in CSR form directly,
         each row's moves in the order of their column: the matrix that ``edges`` through COO
-        gives. With the end points' joins added as a small matrix, not concatenated to the
-        edge list, a grid route took 18 ms instead of 24 (the same routes on 168 maps)."""
+        gives. The end points' joins are added as a small matrix, not concatenated to the edge
+        list: the same routes, faster."""
         if isinstance(extra_nodes, bool) or not isinstance(extra_nodes, (int, np.integer)) or extra_nodes < 0:
             raise InputError("extra_nodes", extra_nodes, "must be an integer >= 0")
         shape = self.free.shape

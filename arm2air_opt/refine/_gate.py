@@ -117,8 +117,8 @@ class QualityGate:
     def passed_by(self, cand: Candidate | None, *, learned: bool = True, costly: bool = True,
                   deep: bool | None = None) -> str | None:
         """Which bound lets ``cand`` skip the topology search (None: none). ``learned``:
-        whether the estimate may decide yet; ``costly``: whether the relaxation may be solved
-        (5-20 ms) for a longest hop not yet checked; ``deep`` (default: ``costly``): whether the
+        whether the estimate may decide yet; ``costly``: whether the relaxation (a cone program)
+        may be solved for a longest hop not yet checked; ``deep`` (default: ``costly``): whether the
         region graph sweeps to the end, rather than a quick check. The last pass is remembered
         (``decided``): the final endpoint adjustment may trade a hair of longest hop for a
         better objective, and the record then still says what stopped the search."""

@@ -1,37 +1,29 @@
-"""The feasibility-first refinement pipeline and the public ``solve()``.
+"""The ``arm2air`` method: the paper's feasibility-first refinement (Algorithm 1, lines 7-10).
 
-Methods (by name):
-
-- ``arm2air``: the paper's refinement (Algorithm 1, lines 7-10). Candidates from the warm
-  start (every proposal of a start that gives several, in ``proposal_order``), the prior, a
-  blend of the two, the coarse grid route, laterally displaced samples and overfly samples
-  (the top proposal at the corridor's ceiling, over the roofs just below it); each candidate's
-  hops are assigned the free regions that already hold them (or, where a hop lies in none, the
-  regions the hops violate least that meet from hop to hop, ``nearest_assignment``) and
-  polished by the NLP from the optimum of the assignment's cone program (``_assignment_bound``:
-  the shortest longest hop with those regions), unless that bound shows the polish cannot
-  beat the best chain so far or cannot be feasible; hard constraints decide before the
-  objective. The quality gate stops at the first chain good enough: its bottleneck capacity
-  within ``quality_slack`` of the capacity at a certified lower bound on the longest hop (the
-  straight-line bound, or the detour bound around buildings too tall to overfly, see
-  ``_detour_bound``, both valid for every verified chain; or, valid for the corridor model's
-  chains, the region-graph bound, ``_region_graph_bound``, a few milliseconds for each chain
-  that is the best so far, and the corridor model's convex relaxation, ``_relaxation_bound``,
-  solved once every proposal is polished and again after each topology step that gains), or within
-  ``learned_slack`` of the capacity at the warm start's own estimate of the optimum (learned,
-  uncertified, and only once every proposal is polished; ``Result.solver.gate`` says which).
-  When no candidate passes, even after endpoint adjustment of the best one, a topology
-  search solves the corridor model restricted to regions near the best chain, the caller's
-  prior and the coarse grid route (their own regions and one ring of neighbours), for a
-  longest hop at least ``_MIN_GAIN`` shorter than the best chain's (a cutoff: where there is
-  none the backend proves it from its bound instead of finding the neighbourhood's best), then
-  endpoint adjustment re-assigns each hop to the region that now holds it with the most
-  room and polishes again while that helps (a chain that passed before any search, only where
-  its certified share of the optimum is below ``adjust_below_share``).
-- ``micp``: the corridor model cold, with a named backend (default ``scip``, exact), then
-  the same NLP polish on its assignment. Its solver statistics carry the certified optimum.
-- ``nlp``: IPOPT once from the given chain alone, each hop held in the region that best
-  fits it.
+1. Candidates (``_candidates``): the warm start's proposals (every proposal of a start that
+   gives several, in ``proposal_order``), the prior and its blend with the top proposal, the
+   coarse grid route, laterally displaced chains and overfly chains (the top proposal at the
+   corridor's ceiling, over the roofs just below it).
+2. Assignment and screen: each candidate's hops get the free regions that already hold them
+   (where a hop lies in none, the regions the hops violate least that meet from hop to hop,
+   ``nearest_assignment``); the assignment's cone program (``bounds.assignment_bound``: the
+   shortest longest hop with those regions) turns it away when its polish cannot beat the best
+   chain so far or cannot be feasible (``_Screen``).
+3. NLP polish from the cone program's chain; hard constraints decide before the objective.
+4. Quality gate (``QualityGate``): stop at the first chain whose bottleneck capacity is within
+   ``quality_slack`` of the capacity at a certified lower bound on the longest hop (the
+   straight-line and detour bounds, valid for every verified chain; the region-graph bound and
+   the convex relaxation, valid for the corridor model's chains), or within ``learned_slack``
+   of the capacity at the warm start's uncertified estimate of the optimum (only once every
+   proposal is polished); ``Result.solver.gate`` says which bound passed it.
+5. Endpoint adjustment (``_adjust``), when no candidate passes: re-assign each hop to the
+   region that now holds it with the most room and polish again while that helps.
+6. Topology search, when still none passes: the corridor model restricted to the regions near
+   the best chain, the caller's prior and the coarse grid route (``topology_steps``; by default
+   their own regions and one ring of neighbours), for a longest hop at least ``_MIN_GAIN``
+   shorter than the best chain's; the chain it gives is adjusted again. A chain that passed
+   without a search is adjusted only where its certified share of the optimum is below
+   ``adjust_below_share``.
 
 Every returned chain goes through the exact verifier; a chain that fails it is never
 reported feasible.
@@ -148,7 +140,7 @@ def arm2air(ctx: SolveContext) -> Result:
     routed: list = []
 
     def route() -> np.ndarray | None:
-        """The coarse grid route's relays, computed once (it costs about 20 ms)."""
+        """The coarse grid route's relays, computed once, when first needed (a grid search)."""
         if not routed:
             chain = None
             if not ctx.out_of_time("coarse grid route"):
@@ -170,17 +162,14 @@ def arm2air(ctx: SolveContext) -> Result:
             if best is None or not best.feasible:      # kept if it happens to verify
                 best = better(best, ctx.verify(label + " (unpolished)", relays, relays, assignment))
         else:
-            # From the cone program's chain (half the IPOPT iterations), the movement measured
-            # from the candidate's own.
+            # From the cone program's chain (fewer IPOPT iterations), the movement measured from
+            # the candidate's own.
             start = relays if bound.relays is None else bound.relays
             best = better(best, ctx.polish(label, start, given if given is not None else relays, assignment))
         # A certified bound may stop at any candidate; the estimate only once every hypothesis
-        # (they come first) is polished or shown unable to beat the best: an estimate above the
-        # optimum would pass the first fair one (val/000: a top-1 hypothesis 3 % short passed
-        # while hypothesis 2 polished to the optimum). The relaxation is solved then too, and
-        # not for the later candidates: they seldom gain, and each relaxation costs 5-20 ms;
-        # the region graph's check goes deep then (a quick one, for each best, took 1-10 ms on
-        # the test maps' search maps).
+        # (they come first) is polished or shown unable to beat the best, since an estimate above
+        # the optimum would pass the first fair one. The relaxation is solved then, not for the
+        # later candidates (they seldom gain), and the region graph's check goes deep then.
         if gate.passed_by(best, learned=tried >= len(proposals.relays), costly=tried == len(proposals.relays)):
             break
     ctx.record.candidates_polished = tried - screen.skipped
@@ -189,15 +178,13 @@ def arm2air(ctx: SolveContext) -> Result:
     ctx.record.topology_search = False
     if not gate.passed_by(best, costly=False):
         best = _adjust(ctx, best, screen)      # a few polishes, where a search costs seconds
-    # Not the relaxation again here: solved again for a chain a little better than the one it
-    # missed for, it passed on none of the 3 validation maps where that happened (20-130 ms
-    # each); after a topology step that gains it may pass (5 of the 9 maps searched there).
-    # It is solved here only where no hypothesis gave a feasible chain to solve it for.
+    # Not the relaxation again here: for a chain a little better than the one it missed for it
+    # seldom passes, after a topology step that gains it may. It is solved here only where no
+    # hypothesis gave a feasible chain to solve it for.
     if not gate.passed_by(best, costly=not gate.relaxation_tried, deep=True) and not ctx.out_of_time("candidates"):
         ctx.record.topology_search = True
         # Near the best chain (else the warm start) and the caller's prior, if any. Not the
-        # warm start besides: it is one of the candidates the best chain already stands for
-        # (validation split: the same 30/30 within 1 % without it).
+        # warm start besides: it is one of the candidates the best chain already stands for.
         bases = [best.chain] if best is not None and best.feasible else [ctx.chain(warm)]
         if given is not None:
             bases.append(ctx.chain(given))
@@ -215,7 +202,7 @@ def arm2air(ctx: SolveContext) -> Result:
             options = dict(opts.topology_backend_options)
             if best is not None and best.feasible and opts.topology_backend in CUTOFF_BACKENDS:
                 # Only a topology that would gain is of interest: where none exists the MILP
-                # says so from its bound, without searching for the best one (Delft: 0.8 s).
+                # says so from its bound, without searching for the best one.
                 # Its hops are then no longer than the cutoff, and that prunes regions too.
                 options["cutoff"] = (1 - _MIN_GAIN) * best.metrics.d_max_m
                 sub = reach_pruned(sub, options["cutoff"])
@@ -243,8 +230,8 @@ def arm2air(ctx: SolveContext) -> Result:
 
 
 class _Screen:
-    """Which assignments are worth a polish, judged by their cone bound (``_assignment_bound``,
-    a few ms against 50-300 ms for a polish): not one polished already, nor one with which no
+    """Which assignments are worth a polish, judged by their cone bound (``assignment_bound``,
+    far cheaper than a polish): not one polished already, nor one with which no
     chain stays within reach, nor one with which no chain is shorter in its longest hop than
     the best verified chain (its polish could not raise the bottleneck; the delay and
     movement terms weigh far less). ``skipped`` counts the assignments turned away."""

@@ -123,13 +123,12 @@ def propose_all(warm_start, scenario: Scenario) -> Proposals:
 
 
 # A provider's first load in a process imports its libraries, which no deadline can interrupt
-# (the learned start, mostly torch's import: 1.6-2.1 s in three fresh processes on this
-# project's two-core machine); later calls take microseconds (the scan below is kept, the
-# provider caches itself). The allowance leaves room above that for a slower machine.
+# (the learned start: mostly torch's import, about 2 s); later calls take microseconds (the
+# scan below is kept, the provider caches itself). The allowance leaves room above that.
 COLD_LOAD_ALLOWANCE_S = 3.0
 _loaded_once = False
 # The group's entry points, by name, scanned once per process: the scan reads every installed
-# distribution's metadata (13 ms a call here, as much as a forward pass of the model).
+# distribution's metadata (as costly as a forward pass of the model).
 _registered: list | None = None
 
 

@@ -47,9 +47,8 @@ def highs_task(p: dict, time_left: float, folder: str) -> dict:
     h.setOptionValue("threads", 1)
     h.setOptionValue("mip_rel_gap", float(options.get("mip_rel_gap", 1e-6)))
     h.setOptionValue("random_seed", int(options.get("seed", 0)))
-    # Root work that does not pay on these small corridor MILPs: lifting in probing, the
-    # analytic centre and the feasibility-jump heuristic. Without them the topology search's
-    # MILPs took 30 % less time for the same optima (10 MILPs of 5 maps, 5.9 -> 4.1 s).
+    # Root work that does not pay on these small corridor MILPs (the same optima in less time
+    # without it): lifting in probing, the analytic centre and the feasibility-jump heuristic.
     h.setOptionValue("mip_lifting_for_probing", 0)
     h.setOptionValue("mip_find_analytic_centre", False)
     h.setOptionValue("mip_heuristic_run_feasibility_jump", False)
