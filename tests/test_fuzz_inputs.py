@@ -304,8 +304,6 @@ def test_mutated_results_are_accepted_or_raise_input_error(ops):
         json.dumps(data)
     except (ValueError, RecursionError):  # an int beyond the digit limit, or deep nesting under a key
         return  # that the reader ignores: no JSON file could hold this dict
-    if any(isinstance(t, float) and not math.isfinite(t) for t in res.timings_s.values()):
-        return  # cannot be read back: the library bug that the xfail test below reproduces
     text = res.to_json()
     again = ao.Result.from_json(text)  # what was read can be written and read back, unchanged
     assert again.status is res.status and again.method == res.method
@@ -313,9 +311,6 @@ def test_mutated_results_are_accepted_or_raise_input_error(ops):
     assert again.to_json() == text
 
 
-@pytest.mark.xfail(strict=True, raises=ao.InputError,
-                   reason="library bug: Result.from_dict accepts a non-finite timing (JSON's NaN, Infinity), "
-                          "to_json writes it as the string 'nan'/'inf', and from_dict refuses that string")
 @pytest.mark.parametrize("value", [math.nan, math.inf])
 def test_a_non_finite_timing_is_refused_or_survives_the_round_trip(value):
     data = copy.deepcopy(RESULT_DICT)

@@ -9,6 +9,7 @@ scalars and arrays are written as numbers and lists (and read back as such).
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field, fields
 from enum import Enum
 from pathlib import Path
@@ -95,8 +96,8 @@ class Result:
         _shallow(data.get("solver", {}), "result.solver")
         timings = data.get("timings_s", {})
         for stage, seconds in timings.items():
-            if isinstance(seconds, bool) or not isinstance(seconds, (int, float)):
-                raise InputError(f"result.timings_s.{stage}", seconds, "must be a number of seconds")
+            if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds):
+                raise InputError(f"result.timings_s.{stage}", seconds, "must be a finite number of seconds")
         return cls(
             method=data["method"],
             status=Status.parse(data["status"]),
