@@ -13,6 +13,8 @@ with the exact Shannon capacity c_h = B log2(1 + SNR_1m / d_h^alpha). The paper'
 terms for range, altitude, separation, LoS and bounds are hard constraints here, so any
 point IPOPT accepts satisfies them; and since c_h >= c_min > eps_c on that set, the clipped
 delay L / max(c_h, eps_c) equals L / c_h. Units inside: Mbit/s, Mbit, seconds, metres.
+The objective is J of ``_objective`` (where it meets the verified metrics) less its constant
+processing-delay term lambda_tau (N+1) tau.
 
 The problem is built once per (N, region rows) as a parametric ``nlpsol`` and re-solved with
 new data (endpoints, prior, regions, channel, weights); primal and primal-dual warm starts
@@ -30,6 +32,7 @@ import numpy as np
 from .._errors import InputError
 from ..scene._result import Status
 from ..scene._scenario import Scenario
+from ._objective import MBIT, objective
 
 __all__ = ["NLPWeights", "NLPSolution", "RefinementNLP", "refinement_nlp"]
 
@@ -116,9 +119,8 @@ class RefinementNLP:
         q = ca.sum1(diff**2).T                                         # (N+1,) squared hop lengths
         dist = ca.sqrt(q + _DIST_EPS_M2)
         cap = bw * ca.log(1 + snr1 * dist ** (-alpha)) / np.log(2.0)  # (N+1,) Mbit/s
-        delay = ca.sum1(packet / cap)
-        move = ca.sumsqr(X - X0)
-        f = -s + lam_delay * delay + lam_move * move
+        delay = ca.sum1(packet / cap)                                  # J's delay less the constant (N+1) tau
+        f = objective(s, delay, X - X0, lam_delay, lam_move, ca.sumsqr)
 
         cons, lbg, ubg, self.blocks = [], [], [], {}
 
@@ -184,15 +186,15 @@ class RefinementNLP:
         return np.concatenate([
             scenario.gateway, scenario.target, np.asarray(prior, float).reshape(n, 3).ravel(),
             Ap.reshape(H, F * 3).T.ravel(order="F"), bp.T.ravel(order="F"),
-            [scenario.r_max, scenario.d_safe, ch.snr_at_1m, ch.pathloss_exponent, ch.bandwidth_hz / 1e6,
-             ch.packet_bits / 1e6, weights.delay, weights.move],
+            [scenario.r_max, scenario.d_safe, ch.snr_at_1m, ch.pathloss_exponent, ch.bandwidth_hz / MBIT,
+             ch.packet_bits / MBIT, weights.delay, weights.move],
         ])
 
     def bounds(self, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
         ws = scenario.workspace
         lo = np.array([ws.min[0], ws.min[1], ws.z_min])
         hi = np.array([ws.max[0], ws.max[1], ws.z_max])
-        c_min = scenario.channel.min_rate_bps / 1e6
+        c_min = scenario.channel.min_rate_bps / MBIT
         return (np.concatenate([np.tile(lo, self.n), [c_min]]),
                 np.concatenate([np.tile(hi, self.n), [np.inf]]))
 
