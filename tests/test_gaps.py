@@ -225,7 +225,7 @@ def test_result_files_round_trip_for_every_status(tmp_path, status, chain, metri
         assert (again.chain is None) == (chain is None) and (chain is None or np.array_equal(again.chain, chain))
         assert (again.metrics is None) == (metrics is None) and (metrics is None or again.metrics == metrics)
         assert again.timings_s == {"total": 0.5, "mi": 0.25}
-        assert _same(again.solver, READ_BACK), again.solver
+        assert _same(again.solver.to_dict(), READ_BACK), again.solver
         assert again.to_json() == text                            # and it writes the same file again
 
 

@@ -188,7 +188,7 @@ def test_each_method_returns_a_verified_result(method):
     assert res.status is ao.Status.FEASIBLE, res.message
     assert res.metrics.feasible
     np.testing.assert_allclose(ao.evaluate(scn, res.chain).c_bot_bps, res.metrics.c_bot_bps)
-    s = res.solver
+    s = res.solver.method_stats
     assert s["expanded_states"] > 0 and s["search_time_s"] > 0 and s["pitch_m"] == 1.5
     assert s["grid_shape"] == [60, 60, 1 if method.endswith("2d") else 6]
     assert s["path_length_m"] > np.linalg.norm(scn.target - scn.gateway)  # around the wall

@@ -130,7 +130,7 @@ def test_solve_returns_the_verified_settled_formation_on_a_small_map():
     assert res.status is ao.Status.FEASIBLE, res.message
     again = ao.evaluate(scn, res.chain)
     assert again.feasible and again.c_bot_bps == pytest.approx(res.metrics.c_bot_bps)
-    sv = res.solver
+    sv = res.solver.method_stats
     assert sv["topology_edges"] == 7 and sv["settled"] and sv["mpc_steps"] == len(sv["mpc_step_s"]) > 0
     assert sv["rrt_iterations"] == 1500 and sv["mpc_solve_failures"] == 0
     # the Result is the formation itself, not the polished variant recorded beside it

@@ -5,13 +5,13 @@ arm2air pipeline (``_pipeline``), the single-stage methods ``micp`` and ``nlp``
 (``_micp_nlp``), the coarse grid chain and the warm-start protocol (``_warmstart``).
 """
 
-from . import _micp_nlp  # noqa: F401  (registers the methods micp and nlp)
 from ._coarse import coarse_chain
 from ._context import Candidate, SolveContext, better
 from ._methods import METHOD_ENTRY_POINT_GROUP, MethodSpec, get_method, methods, register_method
+from ._micp_nlp import micp, nlp
 from ._nlp import NLPSolution, NLPWeights, RefinementNLP, refinement_nlp
 from ._options import RefineOptions
-from ._pipeline import proposal_order
+from ._pipeline import arm2air, proposal_order
 from ._solve import solve
 from ._warmstart import (
     COLD_LOAD_ALLOWANCE_S,
@@ -52,3 +52,7 @@ __all__ = [
     "default_warm_start_loaded",
     "COLD_LOAD_ALLOWANCE_S",
 ]
+
+# The own methods, first in methods(): the paper's pipeline, then the single-stage ones.
+for _name, _method in (("arm2air", arm2air), ("micp", micp), ("nlp", nlp)):
+    register_method(_name, _method)

@@ -28,6 +28,7 @@ from ..scene._record import SolveRecord
 from ..scene._result import Result, Status
 from ..scene._scenario import Scenario
 from ._nlp import NLPSolution, refinement_nlp
+from ._objective import objective_value
 from ._options import RefineOptions
 from ._warmstart import (
     COLD_LOAD_ALLOWANCE_S,
@@ -201,10 +202,8 @@ class SolveContext:
     # -- the shared steps ------------------------------------------------------------------
 
     def score(self, metrics: Metrics, relays: np.ndarray, prior: np.ndarray | None) -> float:
-        """J of the NLP's objective on the verified metrics (Mbit/s units)."""
-        w = self.options.weights
-        move = 0.0 if prior is None else float(np.sum((relays - prior) ** 2))
-        return -metrics.c_bot_bps / 1e6 + w.delay * metrics.delay_s + w.move * move
+        """J of the NLP's objective on the verified metrics (see ``_objective``)."""
+        return objective_value(metrics.c_bot_bps, metrics.delay_s, relays, prior, self.options.weights)
 
     def verify(self, label: str, relays: np.ndarray, prior: np.ndarray | None = None,
                assignment: np.ndarray | None = None, nlp: NLPSolution | None = None) -> Candidate:

@@ -7,7 +7,6 @@ from ..model._isolate import prestart
 from ..model.backends import EXACT_BACKENDS
 from ..scene._result import Result, Status
 from ._context import SolveContext, better
-from ._methods import register_method
 
 __all__ = ["micp", "nlp"]
 
@@ -62,8 +61,3 @@ def nlp(ctx: SolveContext) -> Result:
     fail = Status.INFEASIBLE if cand.nlp is not None and cand.nlp.status is Status.INFEASIBLE else Status.FAILED
     return ctx.result(cand, fail_status=fail,
                       message=f"IPOPT: {cand.nlp.return_status if cand.nlp else 'n/a'}")
-
-
-
-register_method("micp", micp)
-register_method("nlp", nlp)

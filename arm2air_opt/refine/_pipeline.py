@@ -48,7 +48,6 @@ from ..scene._scenario import Scenario
 from ._coarse import coarse_chain
 from ._context import Candidate, SolveContext, better
 from ._gate import QUICK_SWEEPS, QualityGate
-from ._methods import register_method
 from ._options import RefineOptions
 from ._warmstart import Proposals
 
@@ -313,6 +312,3 @@ def _adjust(ctx: SolveContext, best: Candidate | None, screen: _Screen) -> Candi
             break
         best = cand
     return best
-
-
-register_method("arm2air", arm2air)

@@ -15,6 +15,8 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field, fields
 
+import numpy as np
+
 __all__ = ["BOUND_MODELS", "BoundsRecord", "GateRecord", "SolveRecord"]
 
 # The problem each lower bound on the longest hop holds for: "verifier" (every chain the exact
@@ -135,7 +137,7 @@ class SolveRecord:
 
     def to_dict(self) -> dict:
         """The flat JSON form: one key per field that is set, the gate's and bounds' keys as
-        always written, and ``method_stats``' keys beside them."""
+        always written, and ``method_stats``' keys beside them, in sorted order."""
         out = {}
         for f in fields(self):
             value = getattr(self, f.name)
@@ -146,7 +148,8 @@ class SolveRecord:
             out.update(self.bounds.to_dict())
         if self.gate is not None:
             out["gate"] = self.gate.to_dict()
-        return {**out, **self.method_stats}
+        # keys in sorted order, so that a file reads and writes back the same whatever went where
+        return dict(sorted({**out, **self.method_stats}.items()))
 
     @classmethod
     def from_dict(cls, data: dict) -> SolveRecord:
@@ -201,13 +204,16 @@ class SolveRecord:
 
 
 def _is(value, kind) -> bool:
-    """``value`` is None or of ``kind`` as JSON gives it (an int counts as a float, a bool as neither)."""
+    """``value`` is None or of ``kind`` as JSON gives it (an int counts as a float, a bool as
+    neither), numpy scalars as their Python kind."""
     if value is None:
         return True
     if kind is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
+        return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
     if kind is int:
-        return isinstance(value, int) and not isinstance(value, bool)
+        return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if kind is bool:
+        return isinstance(value, (bool, np.bool_))
     return isinstance(value, kind)
 
 
