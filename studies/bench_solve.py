@@ -2,7 +2,7 @@
 optimum, side by side, on the test maps (the targets of the transfer work).
 
     python -m studies.bench_solve [--splits planning-test,comm-holdout] [--maps 0] [--time-limit 60]
-                                  [--cities delft,rotterdam,denhaag]
+                                  [--cities delft,rotterdam,denhaag] [--chains chains.json]
 
 In one process with the learned start loaded (one untimed warm-up solve first), each map (and each shipped
 city named, imported fresh so that nothing about it is cached) is solved by ``arm2air`` (timed as a whole) and by the cold certified ``micp`` (scip). Prints,
@@ -17,22 +17,27 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 import arm2air_opt as ao
 
 
-def _row(scn: ao.Scenario, time_limit: float) -> dict:
+def _row(scn: ao.Scenario, time_limit: float, chains: dict | None = None, key: str = "") -> dict:
     t = time.perf_counter()
     fast = ao.solve(scn, method="arm2air", time_limit=time_limit)
     t_fast = time.perf_counter() - t
     t = time.perf_counter()
     cert = ao.solve(scn, method="micp", time_limit=time_limit)
     t_cert = time.perf_counter() - t
+    if chains is not None:     # both chains, so that two versions of the code can be compared map by map
+        chains[key] = {m: {"status": r.status.value, "chain": None if r.chain is None else r.chain.tolist()}
+                       for m, r in (("arm2air", fast), ("micp", cert))}
     ratio = None
     if fast.feasible and cert.status is ao.Status.OPTIMAL:
         ratio = fast.metrics.c_bot_bps / cert.metrics.c_bot_bps
@@ -61,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--maps", type=int, default=0, help="maps per split (0 = all)")
     p.add_argument("--time-limit", type=float, default=60.0)
     p.add_argument("--cities", default="", help="shipped CityJSON cities to add, e.g. delft")
+    p.add_argument("--chains", type=Path, default=None,
+                   help="write every map's arm2air and micp chains and statuses to this JSON file")
     args = p.parse_args(argv)
     splits = [s for s in args.splits.split(",") if s]
     cities = [c for c in args.cities.split(",") if c]
@@ -68,13 +75,13 @@ def main(argv: list[str] | None = None) -> int:
         if s not in ao.SPLITS:
             raise SystemExit(f"error: --splits: {s!r} is not one of {sorted(ao.SPLITS)}")
     ao.solve(ao.generate_city("downtown", 7), method="arm2air", time_limit=args.time_limit)   # loads the model
-    every = []
+    every, chains = [], ({} if args.chains else None)
     for split in splits:
         maps = ao.split_scenarios(split)
         maps = maps[: args.maps] if args.maps else maps
         rows = []
         for scn in maps:
-            rows.append(_row(scn, args.time_limit))
+            rows.append(_row(scn, args.time_limit, chains, f"{split}/{scn.provenance.seed}"))
             print(f"  {split} {scn.provenance.seed}: arm2air {rows[-1]['t_fast']:.3f} s, micp {rows[-1]['t_cert']:.3f} s, "
                   f"ratio {rows[-1]['ratio']}, topology {rows[-1]['topology']}, won by {rows[-1]['winner']}", flush=True)
         print(_summary(split, rows), flush=True)
@@ -82,13 +89,17 @@ def main(argv: list[str] | None = None) -> int:
     if cities:
         rows = []
         for city in cities:
-            rows.append(_row(ao.import_cityjson(ao.shipped_city(city)), args.time_limit))
+            rows.append(_row(ao.import_cityjson(ao.shipped_city(city)), args.time_limit, chains, city))
             print(f"  {city}: arm2air {rows[-1]['t_fast']:.3f} s, micp {rows[-1]['t_cert']:.3f} s, "
                   f"ratio {rows[-1]['ratio']}, topology {rows[-1]['topology']}, won by {rows[-1]['winner']}", flush=True)
         print(_summary("cities", rows), flush=True)
         every += rows
     if len(splits) + bool(cities) > 1:
         print(_summary("all", every))
+    if chains is not None:
+        args.chains.parent.mkdir(parents=True, exist_ok=True)
+        args.chains.write_text(json.dumps(chains))
+        print(f"chains written to {args.chains}")
     return 0
 
 
