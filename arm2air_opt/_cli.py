@@ -116,7 +116,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="Result JSON (or a JSON list of points) of this scenario; repeatable")
     vw.add_argument("--straight-line", action="store_true", help="add relays evenly on the gateway-target line")
     vw.add_argument("--animate", action="store_true",
-                    help="play the first RESULT's refinement: the stages in its solver['stages'] "
+                    help="play the first RESULT's refinement: the stages in its solver.method_stats['stages'] "
                          "(a list of {label, chain}), or else straight line -> its chain")
     vw.add_argument("--out", type=Path, required=True, help="HTML file to write")
     vw.set_defaults(run=_view)

@@ -39,7 +39,7 @@ Choices where the paper does not fix this project's setting:
   to 1). The verifier judges every method under the common model, each hop with the full B
   (orthogonal channels or spatial reuse). Scaling the band budget does not move AO's
   positions (the max-min rate scales with it), so AO's own max-min rate is reported in
-  ``solver["ao"]`` and its positions are judged as every other method's are.
+  ``solver.method_stats["ao"]`` and its positions are judged as every other method's are.
 - Line of sight: the paper's channel has no buildings, so AO has no LoS constraint; hops
   through buildings are left to the verifier, which reports the chain infeasible. Option
   ``los="regions"`` (off by default, not the faithful baseline) holds each hop in the free

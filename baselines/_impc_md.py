@@ -22,7 +22,7 @@ open follows the authors' code (github.com/CYDXYYJ/IMPC-MD) except for the diffe
 
 The Result is IMPC-MD's own settled formation, verified exactly: the paper compares the
 methods' own placements and does not say one refinement was applied to all of them. Its
-``ctx.polish`` is recorded in ``ctx.solver["polished"]``, never as the Result. Options and
+``ctx.polish`` is recorded in ``ctx.record.method_stats["polished"]``, never as the Result. Options and
 records: ``impc_md``.
 
 Differences from the paper / the authors' code (what; why):
@@ -520,7 +520,7 @@ def impc_md(ctx: ao.SolveContext) -> ao.Result:
     (True), and ``horizon``, ``dt``, ``v_max``, ``a_max``, ``max_planes`` of ``MPCSettings``.
     Move is measured from the caller's prior when there is one.
 
-    ``ctx.solver`` records: ``topology_edges``, ``topology_length_m``, ``topology_nodes``,
+    ``ctx.record.method_stats`` records: ``topology_edges``, ``topology_length_m``, ``topology_nodes``,
     ``rrt_iterations``, ``rrt_tree_nodes``, ``mpc_steps``, ``settled``, ``mpc_step_s`` (the wall
     time of each step's N solves), ``mpc_solve_failures``, ``mpc_inaccurate_solves``
     (Clarabel's "optimal_inaccurate", taken as they are), ``target_link_step``,

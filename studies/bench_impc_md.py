@@ -4,7 +4,7 @@
 
 Per split it prints two rows. ``own`` is IMPC-MD's Result, its own settled formation.
 ``polished`` is that formation after the framework's refinement NLP, recorded by the
-method in ``solver["polished"]``. Each row gives the median runtime (``own``: up to the
+method in ``solver.method_stats["polished"]``. Each row gives the median runtime (``own``: up to the
 verified formation; ``polished``: the whole call), the feasible count, the median and mean
 bottleneck in Mbit/s (an infeasible chain counts 0, as in the paper), the mean capacity
 variance, the mean D_max, the mean hop-distance variance and Move (the mean relay

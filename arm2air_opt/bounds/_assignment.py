@@ -7,7 +7,7 @@ For an assignment of regions to hops, the second-order cone program
                 A_h x_h <= b_h, A_h x_{h+1} <= b_h   each relay in the regions of both its hops
                 lo <= x_i <= hi                  workspace box and altitude corridor
 
-is the refinement NLP (``_nlp``) without the pairwise separation, and with its objective reduced
+is the refinement NLP (``refine._nlp``) without the pairwise separation, and with its objective reduced
 to the bottleneck, which falls as the longest hop grows. Every chain the NLP can reach with that
 assignment is feasible here, so its longest hop is at least the optimum D*: a candidate
 whose D* is no shorter than a verified chain's longest hop cannot raise the bottleneck, and one

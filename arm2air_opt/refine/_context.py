@@ -242,7 +242,7 @@ class SolveContext:
 
     def assignment_bound(self, assignment: np.ndarray) -> AssignmentBound:
         """The shortest longest hop any chain with ``assignment`` can have (a cone program,
-        a few ms; see ``_assignment_bound``), and a chain that attains it."""
+        a few ms; see ``bounds.assignment_bound``), and a chain that attains it."""
         with self.timed("assignment_bound"):
             return assignment_bound(self.problem, assignment)
 

@@ -44,7 +44,8 @@ class Status(Enum):
 @dataclass(frozen=True, eq=False)
 class Result:
     """A method's output: its chain (N+2, 3, endpoints included, or None when it produced
-    none), status, verified metrics, per-stage timings (s) and solver statistics."""
+    none), status, verified metrics, per-stage timings (s) and the record of what the
+    solve did (``SolveRecord``)."""
 
     method: str
     status: Status

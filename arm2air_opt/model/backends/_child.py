@@ -63,7 +63,7 @@ def solve_in_child(problem: CorridorProblem, mip: ConicMIP, spec: ChildBackend, 
 
 
 def _mip_payload(mip: ConicMIP) -> dict:
-    """The model as flat arrays (see ``_mip_from_payload``); the cones' G stacked row-wise."""
+    """The model as flat arrays (see ``mip_from_payload``); the cones' G stacked row-wise."""
     G = sp.vstack([g for g, _, _ in mip.cones], format="csr") if mip.cones else sp.csr_matrix((0, mip.n_vars))
     return {
         "c": mip.c, "M_data": mip.M.data, "M_indices": mip.M.indices, "M_indptr": mip.M.indptr,
