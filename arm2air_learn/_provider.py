@@ -13,6 +13,7 @@ by farthest-point sampling over their shapes) make the warm start work on a fres
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from contextlib import contextmanager
 from pathlib import Path
@@ -35,6 +36,7 @@ DEFAULT_CHECKPOINT = _DATA / "checkpoints" / "default"
 SOURCE_LIBRARY = _DATA / "source_library.npz"
 _DEFAULT_CACHE: dict[str, "TransformerWarmStart"] = {}
 _LIBRARY_CACHE: dict[str, AlignedPriorStart] = {}
+_LOAD_LOCK = threading.RLock()      # threads that ask for the shipped model at once load it once
 # Map-dependent inputs (prior, point cloud) of the most recent scenarios, by identity: a
 # study or a solver that asks about one scenario several times pays for them once.
 _MEMO_SIZE = 64
@@ -45,26 +47,43 @@ def load_source_library(path=None) -> AlignedPriorStart:
     :class:`AlignedPriorStart`; the shipped one is loaded once and shared."""
     path = Path(SOURCE_LIBRARY if path is None else path).resolve()
     key = str(path)
-    if key not in _LIBRARY_CACHE:
-        if not path.is_file():
-            raise InputError("library", str(path), "no such skeleton library (.npz)")
-        with np.load(path, allow_pickle=False) as data:
-            points = data["points"].astype(np.float64)
-            n_nodes = data["n_nodes"].astype(np.int64)
-        _LIBRARY_CACHE[key] = AlignedPriorStart(points, n_nodes)
-    return _LIBRARY_CACHE[key]
+    with _LOAD_LOCK:
+        if key not in _LIBRARY_CACHE:
+            if not path.is_file():
+                raise InputError("library", str(path), "no such skeleton library (.npz)")
+            with np.load(path, allow_pickle=False) as data:
+                points = data["points"].astype(np.float64)
+                n_nodes = data["n_nodes"].astype(np.int64)
+            _LIBRARY_CACHE[key] = AlignedPriorStart(points, n_nodes)
+        return _LIBRARY_CACHE[key]
+
+
+_THREADS_LOCK = threading.Lock()
+_one_thread_users = 0               # calls inside _one_thread now, in every thread
+_default_threads: int | None = None  # torch's setting when the first call of the process came in
 
 
 @contextmanager
 def _one_thread():
     """One torch thread for a single small forward pass, which more threads only slow down on a
-    loaded machine (``python -m studies.bench_warmstart`` times the call). Restored afterwards."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
+    loaded machine (``python -m studies.bench_warmstart`` times the call). torch keeps the
+    setting per thread (OpenMP) and a process default that threads started later take up, and
+    ``set_num_threads`` writes both: so each call sets its own thread to 1 (the same numbers in
+    any thread), and whenever the last call in flight leaves, the default goes back to what the
+    process's first call found (a thread started meanwhile, which took up 1, cannot pass that on)."""
+    global _one_thread_users, _default_threads
+    own = torch.get_num_threads()
+    with _THREADS_LOCK:
+        if _default_threads is None:
+            _default_threads = own
+        _one_thread_users += 1
+        torch.set_num_threads(1)
     try:
         yield
     finally:
-        torch.set_num_threads(before)
+        with _THREADS_LOCK:
+            _one_thread_users -= 1
+            torch.set_num_threads(_default_threads if _one_thread_users == 0 else own)
 
 
 class TransformerWarmStart:
@@ -85,6 +104,7 @@ class TransformerWarmStart:
         self.library = load_source_library() if library is None else library
         self.cloud_seed = int(cloud_seed)
         self._memo: OrderedDict[int, tuple] = OrderedDict()
+        self._memo_lock = threading.Lock()     # the provider is shared by every thread that solves
 
     @classmethod
     def from_checkpoint(cls, path=None, *, library=None) -> "TransformerWarmStart":
@@ -92,9 +112,10 @@ class TransformerWarmStart:
         the cached provider is shared, as its model is only read)."""
         if path is None and library is None:
             key = str(DEFAULT_CHECKPOINT)
-            if key not in _DEFAULT_CACHE:
-                _DEFAULT_CACHE[key] = cls(load_checkpoint(DEFAULT_CHECKPOINT))
-            return _DEFAULT_CACHE[key]
+            with _LOAD_LOCK:
+                if key not in _DEFAULT_CACHE:
+                    _DEFAULT_CACHE[key] = cls(load_checkpoint(DEFAULT_CHECKPOINT))
+                return _DEFAULT_CACHE[key]
         lib = library if isinstance(library, AlignedPriorStart) or library is None else load_source_library(library)
         return cls(load_checkpoint(DEFAULT_CHECKPOINT if path is None else path), lib)
 
@@ -136,16 +157,18 @@ class TransformerWarmStart:
     def _features(self, scenario: ao.Scenario, prior):
         """TaskFeatures of (scenario, prior or the library's prior), memoised by identity
         (the entry keeps the scenario alive, so its id cannot be reused meanwhile)."""
-        hit = self._memo.get(id(scenario))
-        if hit is not None and hit[0] is scenario and (prior is None or np.array_equal(prior, hit[1])):
-            self._memo.move_to_end(id(scenario))
-            return hit[2]
+        with self._memo_lock:
+            hit = self._memo.get(id(scenario))
+            if hit is not None and hit[0] is scenario and (prior is None or np.array_equal(prior, hit[1])):
+                self._memo.move_to_end(id(scenario))
+                return hit[2]
         chosen = self.prior(scenario) if prior is None else prior
         feats = features_from_scenario(scenario, chosen, rng=np.random.default_rng(self.cloud_seed),
                                        n_points=self.model.config.n_points)
-        self._memo[id(scenario)] = (scenario, chosen, feats)
-        while len(self._memo) > _MEMO_SIZE:
-            self._memo.popitem(last=False)
+        with self._memo_lock:
+            self._memo[id(scenario)] = (scenario, chosen, feats)
+            while len(self._memo) > _MEMO_SIZE:
+                self._memo.popitem(last=False)
         return feats
 
     def propose(self, scenario: ao.Scenario) -> np.ndarray:

@@ -132,7 +132,8 @@ def solve_task(task: dict) -> dict:
     if opts.get("prebuild"):
         t0 = time.perf_counter()
         kwargs["corridors"] = ao.free_space_corridors(scn, method=refine.corridor_method)
-        ao.refinement_nlp(scn.relays, ao.build_corridor_problem(scn, kwargs["corridors"]).A.shape[1])
+        with ao.borrow_refinement_nlp(scn.relays, ao.build_corridor_problem(scn, kwargs["corridors"]).A.shape[1]):
+            pass                                # built, and left idle for the solve to borrow
         prebuild_s = time.perf_counter() - t0
     res = ao.solve(scn, method=opts.get("method", "arm2air"), backend=opts.get("backend"),
                    time_limit=float(opts.get("time_limit", 30.0)), options=refine, rng=int(task.get("seed", 0)),

@@ -29,6 +29,7 @@ every free cell by construction (coverage 1, which the tests measure).
 from __future__ import annotations
 
 import math
+import threading
 import time
 import weakref
 from dataclasses import dataclass
@@ -69,6 +70,7 @@ SOLVER_PAD_M = 1e-3         # m: corridors keep this much beyond the clearance (
 
 # scenario -> {(method, margin_m, max_regions, coverage_target): Corridors}
 _CACHE: "weakref.WeakKeyDictionary[Scenario, dict]" = weakref.WeakKeyDictionary()
+_CACHE_LOCK = threading.Lock()      # solves of one scenario may run in several threads
 
 
 def _input_array(value, field: str, shape) -> np.ndarray:
@@ -240,9 +242,10 @@ def free_space_corridors(scn: Scenario, *, method: str = "auto", margin_m: float
 
     key = (method, margin, None if max_regions is None else int(max_regions), float(coverage_target))
     cacheable = method == "boxes" or rng is None
-    per_scn = _CACHE.setdefault(scn, {})
-    if cacheable and key in per_scn:
-        return per_scn[key]
+    with _CACHE_LOCK:
+        per_scn = _CACHE.setdefault(scn, {})
+        if cacheable and key in per_scn:
+            return per_scn[key]
     t0 = time.perf_counter()
     if method == "boxes":
         d_lo, d_hi = _domain(scn)
@@ -261,7 +264,8 @@ def free_space_corridors(scn: Scenario, *, method: str = "auto", margin_m: float
         regions += _endpoint_boxes(scn, margin, regions)
         out = _polytope_corridors(regions, margin, sample, t0)
     if cacheable:
-        per_scn[key] = out
+        with _CACHE_LOCK:           # two threads that built the same corridors keep the first
+            out = per_scn.setdefault(key, out)
     return out
 
 

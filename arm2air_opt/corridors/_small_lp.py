@@ -3,7 +3,7 @@
 The corridor builders solve about a thousand such LPs on a real city (Chebyshev centres,
 region adjacency, free boxes, region bounding boxes). ``scipy.optimize.linprog`` spends many
 times the solve itself on each in option checks and conversions, so the model goes straight to
-one ``highspy.Highs`` per process.
+one ``highspy.Highs`` per thread (a HiGHS instance is not to be shared between threads).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import threading
 
 import numpy as np
 
@@ -18,7 +19,8 @@ __all__: list[str] = []
 
 OPTIMAL, INFEASIBLE, OTHER = "optimal", "infeasible", "other"
 
-_SOLVER: dict[int, object] = {}      # process id -> its Highs (a forked child makes its own)
+_LOCAL = threading.local()         # this thread's Highs and the process it was made in
+_MUTE_LOCK = threading.Lock()       # file descriptor 1 is the process's: one redirect at a time
 
 
 def small_lp(c, A_ub, b_ub, lower, upper) -> tuple[str, np.ndarray | None]:
@@ -59,16 +61,16 @@ def small_lp(c, A_ub, b_ub, lower, upper) -> tuple[str, np.ndarray | None]:
 
 
 def _solver():
-    h = _SOLVER.get(os.getpid())
-    if h is None:
+    """This thread's Highs (made on first use; a forked child makes its own)."""
+    h = getattr(_LOCAL, "highs", None)
+    if h is None or _LOCAL.pid != os.getpid():
         import highspy
 
-        with _stdout_muted():                 # the constructor prints HiGHS's banner
+        with _MUTE_LOCK, _stdout_muted():     # the constructor prints HiGHS's banner
             h = highspy.Highs()
         h.setOptionValue("output_flag", False)
         h.setOptionValue("threads", 1)
-        _SOLVER.clear()
-        _SOLVER[os.getpid()] = h
+        _LOCAL.highs, _LOCAL.pid = h, os.getpid()
     return h
 
 

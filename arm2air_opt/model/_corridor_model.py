@@ -21,6 +21,7 @@ is non-convex and left to the NLP polish.
 
 from __future__ import annotations
 
+import threading
 import weakref
 from dataclasses import dataclass, replace
 
@@ -254,16 +255,20 @@ def _box_distance(point: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarr
 
 
 _BOUNDS_CACHE: "weakref.WeakKeyDictionary[Corridors, dict]" = weakref.WeakKeyDictionary()
+_BOUNDS_LOCK = threading.Lock()     # solves of one map may run in several threads
 
 
 def _cached_polytope_bounds(corridors: Corridors, lo: np.ndarray, hi: np.ndarray):
     """``_polytope_bounds`` once per (corridors, relay bounds): the corridors are cached per
     scenario, so every later solve of the map reuses the 6 R linear programs."""
-    per = _BOUNDS_CACHE.setdefault(corridors, {})
     key = (tuple(lo), tuple(hi))
-    if key not in per:
-        per[key] = _polytope_bounds(corridors.A, corridors.b, lo, hi)
-    return per[key]
+    with _BOUNDS_LOCK:
+        per = _BOUNDS_CACHE.setdefault(corridors, {})
+        if key in per:
+            return per[key]
+    bounds = _polytope_bounds(corridors.A, corridors.b, lo, hi)
+    with _BOUNDS_LOCK:
+        return per.setdefault(key, bounds)
 
 
 def _polytope_bounds(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray):

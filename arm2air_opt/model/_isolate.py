@@ -1,8 +1,9 @@
 """Native solver code in a child process: a crash, a hang or heap damage inside a solver
 library ends that child and comes back as an outcome, never as the caller's death.
 
-Children are forked from one helper process per calling process, started on first use
-with ``sys.executable``. The helper imports the package and the solver libraries once and
+Children are forked from helper processes of the caller, started on first use with
+``sys.executable``: one per call in flight, so calls from several threads do not queue behind
+each other, and up to ``_MAX_IDLE`` kept between calls. A helper imports the package and the solver libraries once and
 runs no threads, so a fork of it is cheap (milliseconds) and safe. Forking the caller
 would not be safe (its thread pools may hold locks at the fork), and ``multiprocessing``'s
 ``spawn``/``forkserver`` re-import the caller's ``__main__`` in every child, which runs an
@@ -181,6 +182,11 @@ class _Helper:
         while data:
             data = data[os.write(self.req_w, data):]
 
+    def stop(self) -> None:
+        """Kill it and reap it, so that it never counts as alive again."""
+        self.proc.kill()
+        self.proc.wait()
+
     def why_gone(self) -> str:
         code = self.proc.wait()
         self.stderr.seek(0)
@@ -203,62 +209,85 @@ class _Helper:
         self.stderr.close()
 
 
+# Helpers with no call in flight. A call takes one (or starts one) for itself, so calls from
+# several threads run side by side, each in its own child, and none waits in another's queue.
 _lock = threading.Lock()
-_helper: _Helper | None = None
+_idle: list[_Helper] = []
+_MAX_IDLE = 4           # kept for later calls; a helper returned beyond that is closed
 
 
-def _current_helper() -> _Helper:
-    global _helper
-    if _helper is None or not _helper.alive():
-        if _helper is not None and _helper.owner == os.getpid():
-            _helper.close()
-        _helper = _Helper()
-    return _helper
+def _take_helper() -> _Helper:
+    with _lock:
+        while _idle:
+            helper = _idle.pop()
+            if helper.alive():
+                return helper
+            helper.close()
+        return _Helper()        # starts it; its readiness is awaited outside the lock
+
+
+def _give_back(helper: _Helper) -> None:
+    with _lock:
+        if helper.alive() and len(_idle) < _MAX_IDLE:
+            _idle.append(helper)
+            return
+    helper.close()
 
 
 def prestart() -> None:
-    """Start the helper without waiting for it, so that its imports overlap other work."""
+    """Start a helper without waiting for it, so that its imports overlap other work."""
     with _lock:
-        _current_helper()
+        if not any(h.alive() for h in _idle):
+            _idle.append(_Helper())
 
 
 @atexit.register
-def _close_helper() -> None:
-    if _helper is not None:
-        _helper.close()
+def _close_helpers() -> None:
+    with _lock:
+        for helper in _idle:
+            helper.close()
+        _idle.clear()
 
 
 def run_in_child(task: str, payload: dict, *, deadline: float, grace_s: float) -> ChildOutcome:
     """Run ``task`` (``"arm2air_opt.module:function"``) on ``payload`` in a fresh child.
 
     The task gets the time left to ``deadline`` (a ``time.perf_counter()`` value of this
-    process), at least 0.01 s, and is killed ``grace_s`` after it.
+    process), at least 0.01 s, and is killed ``grace_s`` after it. Calls from several threads
+    each get a helper of their own.
     """
     module, _, function = task.partition(":")
     if not module.startswith("arm2air_opt.") or not function:
         raise ValueError(f"task {task!r} must name a function of an arm2air_opt module")
     t0 = time.perf_counter()
-    with _lock, tempfile.TemporaryDirectory(prefix="arm2air-child-") as folder:
-        write_payload(os.path.join(folder, "in"), payload)
-        try:
-            helper = _current_helper()
-            helper.wait_ready()
-            left = deadline - time.perf_counter()
-            kill_after = max(left, 0.0) + grace_s
-            helper.send({"task": task, "dir": folder, "cwd": _cwd(), "time_left": max(left, 0.01),
-                         "kill_after": kill_after, "fault": _fault_for_tests})
-            reply = helper.read_line(kill_after + _REPLY_SLACK_S)
-        except (OSError, EOFError, TimeoutError, RuntimeError) as exc:
-            return _helper_failed(folder, t0, exc)
-        except BaseException:                       # an interrupt: the helper's next answer would be stale
-            if _helper is not None:
-                _helper.proc.kill()
-            raise
-        if reply is None:                           # the helper itself is stuck: replace it
-            helper.proc.kill()
-            return _outcome("timeout", None, f"the solver helper process did not answer within "
-                            f"{kill_after + _REPLY_SLACK_S:.3g} s; stopped it", t0, folder)
-        return _read_outcome(reply, folder, t0, kill_after)
+    helper = _take_helper()
+    try:
+        with tempfile.TemporaryDirectory(prefix="arm2air-child-") as folder:
+            return _run(helper, task, payload, folder, deadline, grace_s, t0)
+    finally:
+        _give_back(helper)          # closed instead where the call killed it
+
+
+def _run(helper: _Helper, task: str, payload: dict, folder: str, deadline: float, grace_s: float,
+         t0: float) -> ChildOutcome:
+    write_payload(os.path.join(folder, "in"), payload)
+    try:
+        helper.wait_ready()
+        left = deadline - time.perf_counter()
+        kill_after = max(left, 0.0) + grace_s
+        helper.send({"task": task, "dir": folder, "cwd": _cwd(), "time_left": max(left, 0.01),
+                     "kill_after": kill_after, "fault": _fault_for_tests})
+        reply = helper.read_line(kill_after + _REPLY_SLACK_S)
+    except (OSError, EOFError, TimeoutError, RuntimeError) as exc:
+        return _helper_failed(helper, folder, t0, exc)
+    except BaseException:                       # an interrupt: the helper's next answer would be stale
+        helper.stop()
+        raise
+    if reply is None:                           # the helper itself is stuck: replace it
+        helper.stop()
+        return _outcome("timeout", None, f"the solver helper process did not answer within "
+                        f"{kill_after + _REPLY_SLACK_S:.3g} s; stopped it", t0, folder)
+    return _read_outcome(reply, folder, t0, kill_after)
 
 
 def _cwd() -> str | None:
@@ -268,10 +297,10 @@ def _cwd() -> str | None:
         return None
 
 
-def _helper_failed(folder, t0, exc) -> ChildOutcome:
-    message = _helper.why_gone() if _helper is not None and _helper.proc.poll() is not None else str(exc)
-    if _helper is not None and _helper.proc.poll() is None:
-        _helper.proc.kill()
+def _helper_failed(helper: _Helper, folder, t0, exc) -> ChildOutcome:
+    message = helper.why_gone() if helper.proc.poll() is not None else str(exc)
+    if helper.proc.poll() is None:
+        helper.stop()
     return _outcome("crashed", None, message, t0, folder)
 
 

@@ -9,7 +9,7 @@ from ._coarse import coarse_chain
 from ._context import Candidate, SolveContext, better
 from ._methods import METHOD_ENTRY_POINT_GROUP, MethodSpec, get_method, methods, register_method
 from ._micp_nlp import micp, nlp
-from ._nlp import NLPSolution, NLPWeights, RefinementNLP, refinement_nlp
+from ._nlp import NLPSolution, NLPWeights, RefinementNLP, borrow_refinement_nlp, refinement_nlp
 from ._options import RefineOptions
 from ._pipeline import arm2air, proposal_order
 from ._solve import solve
@@ -39,6 +39,7 @@ __all__ = [
     "NLPWeights",
     "RefinementNLP",
     "refinement_nlp",
+    "borrow_refinement_nlp",
     "RefineOptions",
     "proposal_order",
     "solve",

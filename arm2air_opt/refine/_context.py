@@ -27,7 +27,7 @@ from ..scene._metrics import Metrics, as_chain, evaluate
 from ..scene._record import SolveRecord
 from ..scene._result import Result, Status
 from ..scene._scenario import Scenario
-from ._nlp import NLPSolution, refinement_nlp
+from ._nlp import NLPSolution, borrow_refinement_nlp
 from ._objective import objective_value
 from ._options import RefineOptions
 from ._warmstart import (
@@ -101,7 +101,6 @@ class SolveContext:
         self._warm: Proposals | None = None
         self._corridors = corridors
         self._problem: CorridorProblem | None = None
-        self._nlp = None
         self._ran_out: str | None = None
         self.best_seen: Candidate | None = None
 
@@ -229,13 +228,10 @@ class SolveContext:
         problem = self.problem
         if assignment is None:
             assignment = nearest_assignment(problem, self.chain(start))
-        if self._nlp is None:
-            with self.timed("nlp_build"):
-                self._nlp = refinement_nlp(self.scenario.relays, problem.A.shape[1])
         A, b = problem.region_halfspaces(assignment)
         self.out_of_time("the NLP polish")     # IPOPT is then refused at once; the Result says timeout
-        with self.timed("nlp"):
-            sol = self._nlp.solve(self.scenario, start, prior, A, b, self.options.weights, time_limit=self.left())
+        with self.timed("nlp"), borrow_refinement_nlp(self.scenario.relays, problem.A.shape[1]) as nlp:
+            sol = nlp.solve(self.scenario, start, prior, A, b, self.options.weights, time_limit=self.left())
         self.record.count_nlp(sol.iterations, sol.return_status)
         relays = sol.relays if sol.relays is not None else start
         return self.verify(label, relays, prior, assignment, sol)

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,7 +36,7 @@ from ..scene._result import Status
 from ..scene._scenario import Scenario
 from ._objective import MBIT, objective
 
-__all__ = ["NLPWeights", "NLPSolution", "RefinementNLP", "refinement_nlp"]
+__all__ = ["NLPWeights", "NLPSolution", "RefinementNLP", "borrow_refinement_nlp", "refinement_nlp"]
 
 _MAX_WALL_S = 10.0
 _DIST_EPS_M2 = 1e-6        # d = sqrt(q + eps): smooth at q = 0, 1e-3 m floor like the channel
@@ -85,10 +87,8 @@ _IPOPT_STATUS = {
 }
 
 
-# IPOPT's iteration cap. Of 468 polishes that converged (the 69 val and test maps, Delft, and
-# 10-15 relay maps with arm2air, micp, rrt and impc-md), the most took 72 iterations; the ones
-# that end "infeasible" took 85-220 and one ran to the former cap of 300: past 150 a polish
-# only spends the budget. The last iterate of a capped run is verified like any other.
+# IPOPT's iteration cap: polishes that converge take far fewer, and past it a polish only spends
+# the budget (docs/decisions.md); the last iterate of a capped run is verified like any other.
 _MAX_ITER = 150
 
 
@@ -99,6 +99,7 @@ class RefinementNLP:
         import casadi as ca
 
         self.n, self.F = int(n_relays), int(n_faces)
+        self._lock = threading.Lock()
         n, F, H = self.n, self.F, self.n + 1
         X = ca.SX.sym("X", 3, n)
         s = ca.SX.sym("s")
@@ -218,13 +219,15 @@ class RefinementNLP:
         if duals is not None:
             args["lam_x0"], args["lam_g0"] = duals
             solver = self.solver_warm
-        try:
-            if time_limit is not None and time_limit <= 0:
-                raise TimeoutError("no time left for the NLP")
-            out = solver(**args)
-        except Exception as exc:  # IPOPT/CasADi failure becomes a status
-            return NLPSolution(Status.FAILED, None, None, 0, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}")
-        stats = solver.stats()
+        with self._lock:        # a CasADi solver keeps its working memory inside: one call at a time
+            try:
+                if time_limit is not None and time_limit <= 0:
+                    raise TimeoutError("no time left for the NLP")
+                out = solver(**args)
+            except Exception as exc:  # IPOPT/CasADi failure becomes a status
+                return NLPSolution(Status.FAILED, None, None, 0, time.perf_counter() - t0,
+                                   f"{type(exc).__name__}: {exc}")
+            stats = solver.stats()
         code = stats.get("return_status", "unknown")
         status = _IPOPT_STATUS.get(code, Status.FAILED)
         w = np.asarray(out["x"]).ravel()
@@ -236,16 +239,48 @@ class RefinementNLP:
         )
 
 
+def _key(n_relays: int, n_faces: int) -> tuple[int, int]:
+    """(N, F) with F rounded up to a multiple of 6, so that box and polytope regions of similar
+    size share one build."""
+    return int(n_relays), max(6, int(np.ceil(n_faces / 6.0)) * 6)
+
+
 _CACHE: dict[tuple[int, int], RefinementNLP] = {}
 _CACHE_LOCK = threading.Lock()
+# Built instances lent to one caller at a time: concurrent solves each get their own, so no
+# CasADi working memory is shared between threads and none waits on another's lock.
+_IDLE: dict[tuple[int, int], list[RefinementNLP]] = {}
+_IDLE_LOCK = threading.Lock()
+_BUILD_LOCK = threading.Lock()          # CasADi's code generation and plugin loading, one at a time
+
+
+def _build(key: tuple[int, int]) -> RefinementNLP:
+    with _BUILD_LOCK:
+        return RefinementNLP(*key)
 
 
 def refinement_nlp(n_relays: int, n_faces: int) -> RefinementNLP:
-    """The cached NLP for (N, F); F is rounded up to a multiple of 6 so that box and
-    polytope regions of similar size share one build."""
-    n_faces = max(6, int(np.ceil(n_faces / 6.0)) * 6)
-    key = (int(n_relays), n_faces)
+    """The NLP for (N, F), one per process; its ``solve`` runs one call at a time (concurrent
+    callers wait), so a threaded program should ``borrow_refinement_nlp`` instead."""
+    key = _key(n_relays, n_faces)
     with _CACHE_LOCK:
         if key not in _CACHE:
-            _CACHE[key] = RefinementNLP(*key)
+            _CACHE[key] = _build(key)
         return _CACHE[key]
+
+
+@contextmanager
+def borrow_refinement_nlp(n_relays: int, n_faces: int) -> Iterator[RefinementNLP]:
+    """An NLP for (N, F) for this caller alone while the ``with`` block lasts: an idle built one,
+    or a new build when every built one is lent out."""
+    key = _key(n_relays, n_faces)
+    with _IDLE_LOCK:
+        idle = _IDLE.setdefault(key, [])
+        nlp = idle.pop() if idle else None
+    if nlp is None:
+        nlp = _build(key)
+    try:
+        yield nlp
+    finally:
+        with _IDLE_LOCK:
+            _IDLE[key].append(nlp)

@@ -11,7 +11,7 @@ from .._errors import DeadlineExceeded, InputError, within
 from .._validate import check_time_limit
 from ..corridors._corridors import Corridors
 from ..model.backends import BACKENDS
-from ..scene._metrics import as_chain
+from ..scene._metrics import LENGTH_TOL_M, as_chain
 from ..scene._result import Result, Status
 from ..scene._scenario import Scenario
 from ._context import SolveContext
@@ -19,7 +19,7 @@ from ._methods import get_method
 from ._options import RefineOptions
 from ._warmstart import ChainStart, WarmStart
 
-__all__ = ["solve"]
+__all__ = ["solve", "static_infeasibility"]
 
 
 def solve(scenario: Scenario, *, prior=None, warm_start: WarmStart | None = None, method: str = "arm2air",
@@ -63,14 +63,25 @@ def solve(scenario: Scenario, *, prior=None, warm_start: WarmStart | None = None
     ctx = SolveContext(scenario, method=method, time_limit=time_limit, options=options, backend=backend,
                        warm_start=warm_start, prior=prior, rng=rng, method_options=method_options,
                        corridors=corridors)
-    span = float(np.linalg.norm(scenario.target - scenario.gateway))
-    reach = scenario.n_hops * scenario.r_max
-    if span > reach * (1 + 1e-12):
-        return ctx.result(None, fail_status=Status.INFEASIBLE,
-                          message=f"the target is {span:.3f} m from the gateway, beyond {scenario.n_hops} hops "
-                                  f"of r_max = {scenario.r_max:g} m ({reach:.3f} m)")
+    if (why := static_infeasibility(scenario)) is not None:
+        return ctx.result(None, fail_status=Status.INFEASIBLE, message=why)
     try:
         return spec.fn(ctx)
     except DeadlineExceeded as exc:     # a stage that cannot stop part-way (corridors) ran out
         ctx.out_of_time(exc.stage)
         return ctx.result(None, fail_status=Status.TIMEOUT)
+
+
+def static_infeasibility(scenario: Scenario) -> str | None:
+    """Why no chain of ``scenario`` can pass the verifier, where its numbers alone show it
+    (None: they do not)."""
+    span = float(np.linalg.norm(scenario.target - scenario.gateway))
+    reach = scenario.n_hops * scenario.r_max
+    if span > reach * (1 + 1e-12):
+        return (f"the target is {span:.3f} m from the gateway, beyond {scenario.n_hops} hops "
+                f"of r_max = {scenario.r_max:g} m ({reach:.3f} m)")
+    # every hop joins two nodes that must keep d_safe (only the gateway-target pair is exempt)
+    if scenario.d_safe - LENGTH_TOL_M > scenario.r_max + LENGTH_TOL_M:
+        return (f"d_safe = {scenario.d_safe:g} m exceeds r_max = {scenario.r_max:g} m: the two ends of every hop "
+                f"must be at least d_safe apart and at most r_max")
+    return None

@@ -15,7 +15,7 @@ from ._channel import ChannelModel
 from ._geometry import LOS_TOL_M, Box, Building, ConvexPolytope, ObstacleSet
 
 __all__ = ["Workspace", "Provenance", "Scenario", "RangeWarning", "MAX_RELAYS", "MAX_BUILDINGS", "MAX_LENGTH_M",
-           "CLEARANCE_PER_RANGE"]
+           "MIN_SPAN_M", "CLEARANCE_PER_RANGE"]
 
 # What a scenario may ask for. Far beyond real use (hundreds of relays at most, cities of
 # 60,000 buildings, maps of a few km), and low enough that a typo cannot make numpy allocate
@@ -23,6 +23,7 @@ __all__ = ["Workspace", "Provenance", "Scenario", "RangeWarning", "MAX_RELAYS", 
 MAX_RELAYS = 1_000
 MAX_BUILDINGS = 250_000
 MAX_LENGTH_M = 1e8  # every coordinate (in absolute value), r_max and d_safe
+MIN_SPAN_M = 1e-6   # the least gateway-target distance: the verifier's length tolerance
 
 # The default line-of-sight clearance, as a fraction of r_max: 0.25 m at the paper's 13.5 m
 # range, so it scales with the map (0.083 m on a 1x map, where r_max is 4.5 m).
@@ -169,6 +170,9 @@ class Scenario:
         for name, value in (("workspace", Workspace), ("channel", ChannelModel), ("provenance", Provenance)):
             if not isinstance(getattr(self, name), value):
                 raise ScenarioError(name, getattr(self, name), f"must be a {value.__name__}")
+        if np.linalg.norm(t - g) <= MIN_SPAN_M:
+            raise ScenarioError("target", t.tolist(), f"coincides with the gateway {g.tolist()}: a chain needs two "
+                                                      f"endpoints at least {MIN_SPAN_M:g} m apart")
         object.__setattr__(self, "gateway", g)
         object.__setattr__(self, "target", t)
         object.__setattr__(self, "buildings", buildings)
