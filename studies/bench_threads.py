@@ -5,7 +5,7 @@
 
 Draws ``--maps`` maps of all five families from seeds outside every split, solves them once
 sequentially (after one untimed warm-up solve that loads the default start), then again from
-a thread pool of each size, and prints per pool size: the wall time, maps per second, the
+a thread pool of each size (each time drawn anew, so that no corridors are cached), and prints per pool size: the wall time, maps per second, the
 speed-up over the first pool size, the median time of one solve, and whether every chain equals the
 sequential one. The study runner's processes, not threads, are the way to use several cores
 for a study: this measures what a threaded program (a service, a GUI) gets.
@@ -59,9 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.method}, {len(maps)} maps (seed {args.seed}), time limit {args.time_limit:g} s")
     base = None
     for threads in pools:
+        drawn = fresh_maps(args.maps, args.seed)    # the same maps, as new objects: no cached corridors
         t0 = time.perf_counter()
         with cf.ThreadPoolExecutor(threads) as pool:
-            runs = list(pool.map(lambda s: _timed_solve(s, args.method, args.time_limit), maps))
+            runs = list(pool.map(lambda s: _timed_solve(s, args.method, args.time_limit), drawn))
         wall = time.perf_counter() - t0
         base = wall if base is None else base      # the first pool size is the reference
         same = sum(_same(r, ref) for (r, _), ref in zip(runs, reference))
