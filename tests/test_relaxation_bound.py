@@ -156,7 +156,7 @@ def test_the_record_keeps_the_pass_that_stopped_the_search():
     scn, gate = _gate_with(fake)
     assert gate.passed_by(_cand(11.0)) == "relaxation bound (certified for the corridor model)"
     # the final adjustment's chain: a hair longer (a better objective), just short of the bound
-    solver = {}
+    solver = ao.SolveRecord()
     longer = _cand(11.0 * (1 + 1e-6))
     assert gate.passed_by(longer, costly=False) is None
     gate.record(solver, longer)
