@@ -429,3 +429,63 @@ def test_no_admissible_endpoints_raises(tmp_path):
     assert err.value.field == "gateway"
     scn = import_cityjson(_write(tmp_path, doc), altitude=(12.0, 14.0))  # above the roof: fine
     assert scn.gateway[2] == 12.0
+
+
+# --- CityJSONSeq: a header line, then one CityJSONFeature per line -----------------------------
+
+
+def _as_sequence(doc: dict) -> list[dict]:
+    """A CityJSON document as a CityJSONSeq stream: each root city object with its descendants
+    as one feature, the vertices each uses renumbered from 0 in that feature."""
+    objects, verts = doc["CityObjects"], doc["vertices"]
+    header = {k: v for k, v in doc.items() if k not in ("CityObjects", "vertices")}
+    lines = [{**header, "CityObjects": {}, "vertices": []}]
+    for root, obj in objects.items():
+        if obj.get("parents"):
+            continue
+        keys, stack = [], [root]
+        while stack:
+            key = stack.pop()
+            keys.append(key)
+            stack += [c for c in objects[key].get("children") or [] if c in objects]
+        index: dict[int, int] = {}
+
+        def renumber(b):
+            return [renumber(x) for x in b] if isinstance(b, list) else index.setdefault(b, len(index))
+
+        feature_objects = {}
+        for key in keys:
+            o = dict(objects[key])
+            o["geometry"] = [{**g, "boundaries": renumber(g["boundaries"])} for g in o.get("geometry") or []]
+            feature_objects[key] = o
+        order = sorted(index, key=index.get)
+        lines.append({"type": "CityJSONFeature", "id": root, "CityObjects": feature_objects,
+                      "vertices": [verts[i] for i in order]})
+    return lines
+
+
+@pytest.mark.parametrize("name", ["delft", "denhaag"])
+def test_a_cityjsonseq_stream_imports_as_its_document(name, tmp_path):
+    doc = json.loads(shipped_city(name).read_text())
+    stream = tmp_path / f"{name}.city.jsonl"
+    stream.write_text("\n".join(json.dumps(line) for line in _as_sequence(doc)) + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CityJSONWarning)
+        from_doc, from_stream = import_cityjson(shipped_city(name)), import_cityjson(stream)
+    assert len(from_stream.buildings) == len(from_doc.buildings) > 0
+    assert from_stream.obstacles.aabb_min.tolist() == from_doc.obstacles.aabb_min.tolist()
+    assert from_stream.obstacles.aabb_max.tolist() == from_doc.obstacles.aabb_max.tolist()
+    assert np.array_equal(from_stream.gateway, from_doc.gateway) and np.array_equal(from_stream.target, from_doc.target)
+
+
+def test_a_cityjsonseq_stream_with_a_bad_line_names_it(tmp_path):
+    doc = json.loads(shipped_city("delft").read_text())
+    lines = [json.dumps(line) for line in _as_sequence(doc)[:3]] + ["{not json", json.dumps({"type": "Other"})]
+    stream = tmp_path / "bad.jsonl"
+    stream.write_text("\n".join(lines[:4]) + "\n")
+    with pytest.raises(ScenarioError, match="line 4 is not valid JSON"):
+        import_cityjson(stream)
+    stream.write_text("\n".join(lines[:3] + lines[4:]) + "\n")
+    with pytest.raises(ScenarioError, match="line 4") as err:
+        import_cityjson(stream)
+    assert "CityJSONFeature" in str(err.value)

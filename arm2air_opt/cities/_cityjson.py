@@ -1,4 +1,5 @@
-"""Import real CityJSON city models (versions 1.0, 1.1 and 2.0) as relay Scenarios.
+"""Import real CityJSON city models (versions 1.0, 1.1 and 2.0, as one document or as a
+CityJSONSeq stream of features) as relay Scenarios.
 
 Obstacles. Only ``Building`` and ``BuildingPart`` city objects are obstacles; roads,
 vegetation, water, bridges and the rest are ignored. A Building with BuildingPart children
@@ -24,6 +25,7 @@ the endpoints are the site layer's, shared by every importer: see its docstring.
 from __future__ import annotations
 
 import importlib.resources
+import json
 import warnings
 from pathlib import Path
 
@@ -74,7 +76,8 @@ def import_cityjson(
     """A Scenario with the buildings of a CityJSON file (see the module docstring).
 
     Args:
-        path: a CityJSON file (1.0, 1.1, 2.0; not a ``.jsonl`` feature stream).
+        path: a CityJSON file (1.0, 1.1, 2.0), or a CityJSONSeq stream (``.jsonl``: a
+            CityJSON header line, then one ``CityJSONFeature`` per line), read line by line.
         gateway, target: local coordinates (x, y, z), metres; both or neither. Default:
             chosen automatically.
         crop: ``(xmin, ymin, xmax, ymax)`` in source coordinates; keeps the buildings whose
@@ -96,9 +99,7 @@ def import_cityjson(
     )
     wanted_lod = None if lod is None else _lod_value(lod, "lod")
 
-    doc = _read_document(path)
-    verts = _vertices(doc)
-    raw, skipped = _building_parts(doc["CityObjects"], verts, wanted_lod)
+    raw, skipped = _read_buildings(path, wanted_lod)
     raw, degenerate = _drop_degenerate(raw)
     skipped += degenerate
     if skipped:
@@ -117,12 +118,71 @@ def import_cityjson(
 # --- reading ------------------------------------------------------------------------------
 
 
+def _read_buildings(path: Path, lod: float | None) -> tuple[list[tuple[str, Parts]], list[str]]:
+    """The buildings' parts of a CityJSON file or a CityJSONSeq stream (see ``import_cityjson``)."""
+    if _is_sequence(path):
+        return _read_sequence(path, lod)
+    doc = _read_document(path)
+    return _building_parts(doc["CityObjects"], _vertices(doc), lod)
+
+
+def _is_sequence(path: Path) -> bool:
+    """Whether the file is a CityJSONSeq stream: a first line that is a whole JSON object
+    (a CityJSON file's first line is not, unless the file is that one line)."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            first, rest = f.readline(), f.read(4096)
+    except OSError:
+        return False        # the reader below says why, naming the file
+    if not rest.strip():
+        return False
+    try:
+        return isinstance(json.loads(first), dict)
+    except ValueError:
+        return False
+
+
+def _read_sequence(path: Path, lod: float | None) -> tuple[list[tuple[str, Parts]], list[str]]:
+    """A CityJSONSeq stream, one line at a time: the header's transform applies to every
+    feature, whose vertex indices refer to its own ``vertices``."""
+    raw, skipped = [], []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        header = _document(_line_json(f.readline(), path, 1), path, sequence=True)
+        for number, line in enumerate(f, start=2):
+            if not line.strip():
+                continue
+            feature = _line_json(line, path, number)
+            where = f"line {number}"
+            if not isinstance(feature, dict) or feature.get("type") != "CityJSONFeature":
+                raise ScenarioError(where, feature, "must be a CityJSONFeature object")
+            objects = feature.get("CityObjects")
+            if not isinstance(objects, dict) or not all(isinstance(o, dict) for o in objects.values()):
+                raise ScenarioError(f"{where}: CityObjects", objects, "must be a JSON object of city objects")
+            verts = _vertices({"vertices": feature.get("vertices"), "transform": header.get("transform")})
+            parts, empty = _building_parts(objects, verts, lod)
+            raw += parts
+            skipped += empty
+    return raw, skipped
+
+
+def _line_json(line: str, path: Path, number: int):
+    try:
+        return json.loads(line)
+    except ValueError as err:
+        raise ScenarioError("file", str(path), f"line {number} is not valid JSON ({err})") from None
+
+
 def _read_document(path: Path) -> dict:
-    doc = v.read_json(path)
+    return _document(v.read_json(path), path)
+
+
+def _document(doc, path: Path, *, sequence: bool = False) -> dict:
+    """``doc`` checked as a CityJSON object (a stream's header: its CityObjects may be empty)."""
     if not isinstance(doc, dict):
         raise ScenarioError("file", str(path), "is not a CityJSON object")
     if doc.get("type") != "CityJSON":
-        raise ScenarioError("type", doc.get("type"), "must be 'CityJSON' (feature streams are not supported)")
+        where = " on a stream's first line" if sequence else ""
+        raise ScenarioError("type", doc.get("type"), f"must be 'CityJSON'{where}")
     version = doc.get("version")
     if not isinstance(version, str) or ".".join(version.split(".")[:2]) not in _VERSIONS:
         raise ScenarioError("version", version, f"unsupported; expected one of {list(_VERSIONS)}")
