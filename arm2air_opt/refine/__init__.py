@@ -1,6 +1,7 @@
 """The refinement and ``solve()``: the public entry point and its checks (``_solve``), the
 method registry (``_methods``), the context every method works with (``_context``), the
-settings (``_options``), the CasADi/IPOPT NLP (``_nlp``), the quality gate (``_gate``), the
+settings (``_options``), the CasADi/IPOPT NLP (``_nlp``) and its objective J (``_objective``,
+the one definition the NLP and the ranking of chains share), the quality gate (``_gate``), the
 arm2air pipeline (``_pipeline``), the single-stage methods ``micp`` and ``nlp``
 (``_micp_nlp``), the coarse grid chain and the warm-start protocol (``_warmstart``).
 """
