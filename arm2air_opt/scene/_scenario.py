@@ -170,9 +170,6 @@ class Scenario:
         for name, value in (("workspace", Workspace), ("channel", ChannelModel), ("provenance", Provenance)):
             if not isinstance(getattr(self, name), value):
                 raise ScenarioError(name, getattr(self, name), f"must be a {value.__name__}")
-        if np.linalg.norm(t - g) <= MIN_SPAN_M:
-            raise ScenarioError("target", t.tolist(), f"coincides with the gateway {g.tolist()}: a chain needs two "
-                                                      f"endpoints at least {MIN_SPAN_M:g} m apart")
         object.__setattr__(self, "gateway", g)
         object.__setattr__(self, "target", t)
         object.__setattr__(self, "buildings", buildings)
@@ -190,6 +187,9 @@ class Scenario:
                 )
             if i >= 0:
                 raise ScenarioError(name, point.tolist(), f"lies inside {self._label(i)}")
+        if np.linalg.norm(t - g) <= MIN_SPAN_M:     # both inside the workspace: no overflow here
+            raise ScenarioError("target", t.tolist(), f"coincides with the gateway {g.tolist()}: a chain needs two "
+                                                      f"endpoints at least {MIN_SPAN_M:g} m apart")
         self._check_endpoint_clearance()
         self._check_channel_range()
 
