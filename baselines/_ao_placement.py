@@ -62,6 +62,7 @@ Choices where the paper does not fix this project's setting:
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -145,6 +146,7 @@ class BandwidthProgram:
             cp.sum(self.shares) <= self.total,
         ])
         self.solves = 0
+        self._lock = threading.Lock()   # shared per hop count: one solve at a time sets its parameters
 
     def solve(self, snr, total_share: float = 1.0) -> tuple[np.ndarray, float]:
         """(shares (n_hops,), max-min spectral efficiency in bit/s/Hz) for per-hop SNRs."""
@@ -154,14 +156,15 @@ class BandwidthProgram:
         # Normalised to max 1 so Clarabel sees O(1) data whatever the SNR range.
         g = np.log2(1.0 + snr)
         scale = float(g.max())
-        self.efficiency.value = g / scale
-        self.total.value = total_share
-        self.problem.solve(solver=cp.CLARABEL, **_ALLOC_TOL)
-        self.solves += 1
-        if self.problem.status not in _OK or self.shares.value is None:
-            raise ao.InputError("snr", snr.tolist(), f"the allocation program ended {self.problem.status}")
-        shares = np.clip(np.asarray(self.shares.value, dtype=float), 0.0, None)
-        return shares, float(self.t.value) * scale
+        with self._lock:
+            self.efficiency.value = g / scale
+            self.total.value = total_share
+            self.problem.solve(solver=cp.CLARABEL, **_ALLOC_TOL)
+            self.solves += 1
+            status, shares, t = self.problem.status, self.shares.value, self.t.value
+        if status not in _OK or shares is None:
+            raise ao.InputError("snr", snr.tolist(), f"the allocation program ended {status}")
+        return np.clip(np.asarray(shares, dtype=float), 0.0, None), float(t) * scale
 
 
 @lru_cache(maxsize=16)

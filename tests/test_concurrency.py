@@ -166,3 +166,13 @@ def test_degenerate_geometry_ends_in_the_projects_error_or_a_verified_result(gx,
         assert ao.evaluate(scn, res.chain).feasible
     if d_safe > 4.5 + 2 * ao.LENGTH_TOL_M:
         assert res.status is ao.Status.INFEASIBLE
+
+
+def test_ao_placement_from_threads_gives_its_sequential_chains():
+    """Its bandwidth program is shared per hop count: concurrent solves must not mix their data."""
+    maps = _maps(4, 5)
+    sequential = [ao.solve(s, method="ao-placement", time_limit=30, rng=0) for s in maps]
+    with cf.ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(lambda s: ao.solve(s, method="ao-placement", time_limit=30, rng=0), maps))
+    for a, b in zip(sequential, threaded):
+        assert _same_result(a, b), (a.message, b.message)
