@@ -5,10 +5,11 @@
 
 Draws ``--maps`` maps of all five families from seeds outside every split, solves them once
 sequentially (after one untimed warm-up solve that loads the default start), then again from
-a thread pool of each size (each time drawn anew, so that no corridors are cached), and prints per pool size: the wall time, maps per second, the
-speed-up over the first pool size, the median time of one solve, and whether every chain equals the
-sequential one. The study runner's processes, not threads, are the way to use several cores
-for a study: this measures what a threaded program (a service, a GUI) gets.
+a thread pool of each size (each time drawn anew, so that no corridors are cached), and prints
+per pool size: the wall time, maps per second, the speed-up over the first pool size, the
+median time of one solve, and whether every chain equals the sequential one. The study
+runner's processes, not threads, are the way to use several cores for a study: this measures
+what a threaded program (a service, a GUI) gets.
 """
 
 from __future__ import annotations

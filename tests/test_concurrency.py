@@ -138,7 +138,7 @@ def test_d_safe_beyond_r_max_is_infeasible_before_any_work():
         assert res.status is ao.Status.INFEASIBLE and "exceeds r_max" in res.message
         assert "corridors" not in res.timings_s and res.solver.nlp_solves == 0
     # at d_safe = r_max a hop of exactly r_max is still allowed: no static verdict
-    assert ao.solve(dataclasses.replace(scn, d_safe=scn.r_max), time_limit=5).message.find("exceeds r_max") < 0
+    assert "exceeds r_max" not in ao.solve(dataclasses.replace(scn, d_safe=scn.r_max), time_limit=5).message
 
 
 # Degenerate geometry: endpoints nearly coincident, on the workspace's faces or corners, at the
@@ -161,8 +161,9 @@ def test_degenerate_geometry_ends_in_the_projects_error_or_a_verified_result(gx,
     except ao.ScenarioError:
         return
     res = ao.solve(scn, method=method, time_limit=5, rng=0)
-    assert isinstance(res.status, ao.Status)
-    if res.feasible:
+    if res.status in (ao.Status.OPTIMAL, ao.Status.FEASIBLE):
+        assert res.feasible
+    if res.feasible:                    # the verifier agrees, judged afresh
         assert ao.evaluate(scn, res.chain).feasible
     if d_safe > 4.5 + 2 * ao.LENGTH_TOL_M:
         assert res.status is ao.Status.INFEASIBLE

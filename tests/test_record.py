@@ -80,7 +80,8 @@ def test_a_known_key_of_the_wrong_type_is_kept_as_it_came():
 
 
 _json = st.recursive(st.none() | st.booleans() | st.integers(-5, 5) | st.floats(allow_nan=False) | st.text(max_size=4),
-                     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner, max_size=3),
+                     lambda inner: st.lists(inner, max_size=3)
+                     | st.dictionaries(st.text(max_size=4), inner, max_size=3),
                      max_leaves=8)
 _keys = st.sampled_from(["winner", "gate", "bound_m", "nlp_solves", "mi", "certified", "regions", "prior",
                          "relaxation_checks", "certified_capacity_share", "x"])

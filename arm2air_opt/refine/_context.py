@@ -266,7 +266,8 @@ class SolveContext:
         if not empty:
             return None
         return self.result(None, fail_status=Status.INFEASIBLE,
-                           message=f"no free region is within reach of hop(s) {empty} (clearance {self.scenario.clearance_m:g} m)")
+                           message=f"no free region is within reach of hop(s) {empty} "
+                                   f"(clearance {self.scenario.clearance_m:g} m)")
 
     def result(self, best: Candidate | None, *, status_if_ok: Status = Status.FEASIBLE,
                fail_status: Status = Status.FAILED, message: str = "") -> Result:

@@ -131,9 +131,9 @@ def arm2air(ctx: SolveContext) -> Result:
             return graph_checks.check(threshold_m, sweeps=sweeps)
 
     gate = QualityGate(ctx.scenario, proposals.longest_hop_estimate_m, opts.quality_slack, opts.learned_slack,
-                          detour if opts.detour_bound else None, relaxation if opts.relaxation_bound else None,
-                          region_graph if opts.region_graph_bound else None,
-                          (min(QUICK_SWEEPS, opts.region_graph_sweeps), opts.region_graph_sweeps))
+                       detour if opts.detour_bound else None, relaxation if opts.relaxation_bound else None,
+                       region_graph if opts.region_graph_bound else None,
+                       (min(QUICK_SWEEPS, opts.region_graph_sweeps), opts.region_graph_sweeps))
     best = None
     tried = repaired = 0
     routed: list = []

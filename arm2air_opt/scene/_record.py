@@ -39,7 +39,8 @@ class GateRecord:
 
     @classmethod
     def parse(cls, value) -> GateRecord | None:
-        if not (isinstance(value, dict) and set(value) == {"passed_by", "learned_estimate_m", "gap_to_learned_estimate"}):
+        keys = {"passed_by", "learned_estimate_m", "gap_to_learned_estimate"}
+        if not (isinstance(value, dict) and set(value) == keys):
             return None
         if not (_is(value["passed_by"], str) and _is(value["learned_estimate_m"], float)
                 and _is(value["gap_to_learned_estimate"], float)):
@@ -69,7 +70,8 @@ class BoundsRecord:
 
     def holding_for(self, model: str) -> dict[str, float]:
         """The bounds computed that hold for ``model`` ("verifier" or "corridor"), by name."""
-        return {name: value for name, value in self.values().items() if value is not None and BOUND_MODELS[name] == model}
+        return {name: value for name, value in self.values().items()
+                if value is not None and BOUND_MODELS[name] == model}
 
     def values(self) -> dict[str, float | None]:
         return {"straight_line": self.straight_line_m, "detour": self.detour_m,
@@ -138,18 +140,13 @@ class SolveRecord:
     def to_dict(self) -> dict:
         """The flat JSON form: one key per field that is set, the gate's and bounds' keys as
         always written, and ``method_stats``' keys beside them, in sorted order."""
-        out = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name in ("gate", "bounds", "method_stats") or value is None:
-                continue
-            out[f.name] = value
+        out = {name: getattr(self, name) for name in _KIND if getattr(self, name) is not None}
         if self.bounds is not None:
             out.update(self.bounds.to_dict())
         if self.gate is not None:
             out["gate"] = self.gate.to_dict()
         # keys in sorted order, so that a file reads and writes back the same whatever went where
-        return dict(sorted({**out, **self.method_stats}.items()))
+        return dict(sorted({**out, **self.method_stats}.items(), key=lambda item: str(item[0])))
 
     @classmethod
     def from_dict(cls, data: dict) -> SolveRecord:

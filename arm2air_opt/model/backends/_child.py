@@ -54,12 +54,12 @@ def solve_in_child(problem: CorridorProblem, mip: ConicMIP, spec: ChildBackend, 
     if out.kind == "error":
         unavailable = out.error_type in ("ImportError", "ModuleNotFoundError")
         return no_solution(backend, mip.form, Status.FAILED, start,
-                            f"backend unavailable: {out.message}" if unavailable else out.message)
+                           f"backend unavailable: {out.message}" if unavailable else out.message)
     if out.kind == "timeout":
         return no_solution(backend, mip.form, Status.TIMEOUT, start,
-                            f"{backend} did not finish within its {time_limit:g} s limit: {out.message}")
+                           f"{backend} did not finish within its {time_limit:g} s limit: {out.message}")
     return no_solution(backend, mip.form, Status.FAILED, start, f"{backend} crashed: {out.message}",
-                        signal=out.signal)
+                       signal=out.signal)
 
 
 def _mip_payload(mip: ConicMIP) -> dict:

@@ -52,7 +52,7 @@ def finish_drake_bnb(problem, mip, r: dict, start) -> CorridorSolution:
         return no_solution("drake-bnb", mip.form, status, start, f"MixedIntegerBranchAndBound: {code}")
     # Branch and bound to completion proves optimality: the bound is the optimum itself.
     return decoded_solution(problem, mip, "drake-bnb", Status.OPTIMAL, r["z"], r["cost"], None, start,
-                   "MixedIntegerBranchAndBound solved to optimality")
+                            "MixedIntegerBranchAndBound solved to optimality")
 
 
 DRAKE_BNB = ChildBackend("drake-bnb", "pydrake", f"{__name__}:drake_bnb_task", finish_drake_bnb, own_time_limit=False)

@@ -71,7 +71,7 @@ def solve_gcs(problem: CorridorProblem, time_limit, options, start) -> CorridorS
     left = time_limit - (time.perf_counter() - start)
     if left <= 0:
         return no_solution("gcs", "relaxation", Status.TIMEOUT, start,
-                            f"building the graph ({gcs.num_vertices()} vertices) took the whole {time_limit:g} s limit")
+                           f"building the graph ({gcs.num_vertices()} vertices) took the whole {time_limit:g} s limit")
     opts = GraphOfConvexSetsOptions()
     opts.convex_relaxation = True
     opts.preprocessing = bool(options.get("preprocessing", False))
@@ -101,7 +101,7 @@ def solve_gcs(problem: CorridorProblem, time_limit, options, start) -> CorridorS
     if best is None:
         status = Status.TIMEOUT if time.perf_counter() - start > time_limit else Status.FAILED
         return no_solution("gcs", "relaxation", status, start,
-                            f"none of {len(paths)} rounded paths had a feasible convex restriction", bound=bound)
+                           f"none of {len(paths)} rounded paths had a feasible convex restriction", bound=bound)
     _, path, res = best
     relays = np.zeros((n, 3))
     assignment = np.zeros(H, dtype=int)

@@ -115,9 +115,9 @@ def finish_highs(problem, mip, r: dict, start) -> CorridorSolution:
     status = _HIGHS_STATUS.get(code, Status.FAILED)
     if "z" not in r:
         return no_solution("highs", mip.form, status, start, f"HiGHS status {code}, no solution",
-                            bound=r["bound"], nodes=r["nodes"], oa_rounds=rounds)
+                           bound=r["bound"], nodes=r["nodes"], oa_rounds=rounds)
     sol = decoded_solution(problem, mip, "highs", status, r["z"], r["bound"], r["nodes"], start, f"HiGHS status {code}",
-                  highs_status=code, oa_rounds=rounds)
+                           highs_status=code, oa_rounds=rounds)
     if status is Status.OPTIMAL and sol.gap is not None and sol.gap > r["rtol"]:
         # Out of refinement rounds: optimal for the polyhedral model only.
         sol = replace(sol, status=Status.FEASIBLE,

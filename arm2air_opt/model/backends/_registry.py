@@ -50,7 +50,7 @@ def _dispatch(problem, backend, form, time_limit, options, compact) -> CorridorS
     empty = problem.empty_hops()
     if empty:
         return no_solution(backend, form, Status.INFEASIBLE, start,
-                            f"no free region is reachable for hop(s) {empty} (restriction: {problem.restriction})")
+                           f"no free region is reachable for hop(s) {empty} (restriction: {problem.restriction})")
     if "cutoff" in options and backend not in CUTOFF_BACKENDS:
         raise InputError("options", "cutoff", f"is taken by the backends {list(CUTOFF_BACKENDS)}, not {backend!r}")
     try:

@@ -89,9 +89,10 @@ def finish_scip(problem, mip, r: dict, start) -> CorridorSolution:
     status = _SCIP_STATUS.get(code, Status.FAILED)
     if "z" not in r:
         return no_solution("scip", mip.form, status, start, f"SCIP status {code!r}, no solution",
-                            bound=r["bound"], nodes=r["nodes"])
-    return decoded_solution(problem, mip, "scip", status, r["z"], r["bound"], r["nodes"], start, f"SCIP status {code!r}",
-                   scip_status=code, solving_time_s=r["solving_time_s"])
+                           bound=r["bound"], nodes=r["nodes"])
+    return decoded_solution(problem, mip, "scip", status, r["z"], r["bound"], r["nodes"], start,
+                            f"SCIP status {code!r}",
+                            scip_status=code, solving_time_s=r["solving_time_s"])
 
 
 SCIP = ChildBackend("scip", "pyscipopt", f"{__name__}:scip_task", finish_scip)
