@@ -124,3 +124,30 @@ def test_the_stage_can_be_turned_off_and_then_leaves_the_chain_in_its_regions():
     assert on.solver.free_hop_rounds >= 1 and on.metrics.d_max_m < off.metrics.d_max_m
     with pytest.raises(ao.InputError, match="free_hop_margin_share"):
         ao.RefineOptions(free_hop_margin_share=0.0)
+
+
+def test_an_edge_row_keeps_the_hop_clear_of_the_box_whatever_the_turn():
+    """A hop that passes the wall's vertical edge gets an edge row, and the row is exact there:
+    every hop moved within a metre at both ends that keeps the row keeps line of sight, and
+    hops on both sides of it are drawn (the row is not trivially kept or broken)."""
+    scn = wall_scenario(relays=1)
+    pad = scn.clearance_m + 1e-3
+    corner = np.array([40.0 - pad, 60.0 + pad])
+    g = scn.gateway
+    relay = g + (45.0 - g[0]) / (corner[0] - g[0]) * np.array([corner[0] - g[0], corner[1] - g[1], 0.0])
+    relay = relay + np.array([0.0, 0.3, 1.0])
+    chain = np.stack([g, relay, scn.target])
+    regions = hop_regions(scn, chain, margin_m=2.0, max_planes=6, max_pivots=4, pivot_within_m=1.35)
+    rows = np.flatnonzero(np.any(regions.edge_d[0] != 0, axis=1))
+    assert len(rows) == 1 and regions.pivots[0] == 1
+    c, d = regions.edge_c[0, rows[0]], regions.edge_d[0, rows[0]]
+    assert np.allclose(np.abs(d) / np.linalg.norm(d), [0.0, 0.0, 1.0])
+    rng = np.random.default_rng(7)
+    p = g + np.zeros((4000, 3))
+    q = relay + rng.uniform(-1.0, 1.0, (4000, 3))
+    kept = np.cross(q - p, c - p) @ d >= 0
+    blocked, _ = ao.segments_blocked(p, q, scn.obstacles, ao.LOS_TOL_M - scn.clearance_m)
+    clear = np.ones(len(p), dtype=bool)
+    clear[blocked] = False
+    assert kept.sum() > 100 and (~kept).sum() > 100
+    assert clear[kept].all()

@@ -23,7 +23,11 @@ instead: the hop's point nearest the box (at its parameter s; both ends of the s
 runs within ``_STRETCH_TOL_M`` of it, where the hop runs along a face) stays beyond the box's
 supporting plane normal to the line between them, the signed distance linearised at the
 segment. A pivot row is exact to first order only: the caller verifies the chain it gives and
-shortens the relays' steps where a hop then cuts a corner. Parts are grown by the clearance
+shortens the relays' steps where a hop then cuts a corner. Where the box's nearest feature is
+an edge, well inside its normal cone, the box gets an edge row instead (the NLP's bilinear row:
+seen along the edge, the hop's line passes the padded box's edge on the free side), exact while
+the edge stays the nearest feature: on 20 fresh maps (seed 53 of ``studies.bench_verifier_gain``,
+where ``_EDGE_CONE`` was set) it cut the rounds that cut a corner from 42 of 95 to 16 of 79. Parts are grown by the clearance
 plus ``SOLVER_PAD_M``, as the corridors are, so the NLP's tolerances keep line of sight.
 
 A hop that needs more than ``max_planes`` planes has its trust box shrunk until the parts
@@ -59,6 +63,10 @@ _STRETCH_SHARE = 1e-3
 # every hop the verifier accepts (the pad's margin may be spent by a pivot's linearisation) is
 # at least that far from it, so the direction to it is well defined.
 _NORMAL_INSET_M = 1.5 * SOLVER_PAD_M
+# cos of the smallest angle between a hop and a box edge for an edge row (nearer parallel: a face's contact)
+_EDGE_PARALLEL = 0.98
+# sin of the smallest angle between the direction from an edge to the hop and either face at the edge
+_EDGE_CONE = 0.03
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,11 +229,39 @@ def _near_stretch(p, q, lo, hi, s, dist, tol):
     return end(np.zeros_like(s)), end(np.ones_like(s))
 
 
+def _edge_rows(p, q, nearest, toward, lo, hi):
+    """Which hops p -> q (T, 3) pass their box [lo, hi] (the padded box) nearest at an edge
+    (``toward``, from the inset box to the hop's nearest point ``nearest``, leaves exactly two
+    coordinates), and for those an edge row: the padded box's edge point beside the nearest
+    point, and the edge's direction signed so that ((q - p) x (c - p)) . d >= 0 keeps the hop's
+    line on the free side, over the hop's length across the edge (so that the row reads in
+    metres). A hop nearly along the edge (cosine above ``_EDGE_PARALLEL``) gets none: seen
+    along the edge it is nearly a point, and its contact is a face's."""
+    out = np.abs(toward) > 1e-12
+    axis = np.argmin(out, axis=1)                       # the edge's direction: the one coordinate left
+    u = q - p
+    along = np.abs(u[np.arange(len(u)), axis]) / np.maximum(np.linalg.norm(u, axis=1), 1e-300)
+    # Within the edge's normal cone by a margin: a turn of a step keeps the edge the box's nearest
+    # feature (nearer a face, the line could turn into the box about the edge with the row held).
+    inside_cone = np.all(~out | (np.abs(toward) >= _EDGE_CONE * np.linalg.norm(toward, axis=1)[:, None]), axis=1)
+    edge = (out.sum(axis=1) == 2) & (along < _EDGE_PARALLEL) & inside_cone
+    corner = np.where(out, np.where(toward > 0, hi, lo), nearest)
+    d = np.zeros_like(u)
+    d[np.arange(len(u)), axis] = 1.0
+    centre = (lo + hi) / 2.0
+    side = np.sign(np.einsum("td,td->t", np.cross(u, centre - p), d))      # the box's side of the line
+    # over the hop's length across the edge: the row is then the line's distance from the edge, in metres
+    across = np.linalg.norm(np.cross(u, d), axis=1)
+    return edge & (side != 0), corner, d * (side / np.maximum(across, 1e-300))[:, None]
+
+
 @dataclass(frozen=True, eq=False)
 class HopRegions:
     """Half-spaces ``A x <= b`` per hop (A (H, F, 3), b (H, F); unused rows ``0 . x <= 1``);
     pivot rows ``(1 - s) a . x_h + s a . x_{h+1} <= e`` per hop (``pivot_a`` (H, K, 3),
-    ``pivot_e``, ``pivot_s`` (H, K); unused rows ``0 <= 1``); bounds on the relays from the
+    ``pivot_e``, ``pivot_s`` (H, K); unused rows ``0 <= 1``); edge rows
+    ``((x_{h+1} - x_h) x (c - x_h)) . d >= 0`` per hop (``edge_c``, ``edge_d`` (H, K, 3); unused
+    rows zero); bounds on the relays from the
     trust boxes (``relay_lo``, ``relay_hi`` (N, 3), infinite where none applies); the hops that
     kept their corridor region (``fallback``, empty when none); planes and pivot rows per hop."""
 
@@ -234,6 +270,8 @@ class HopRegions:
     pivot_a: np.ndarray
     pivot_e: np.ndarray
     pivot_s: np.ndarray
+    edge_c: np.ndarray
+    edge_d: np.ndarray
     relay_lo: np.ndarray
     relay_hi: np.ndarray
     fallback: tuple[int, ...]
@@ -241,8 +279,9 @@ class HopRegions:
     pivots: np.ndarray
 
     @property
-    def pivot_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return self.pivot_a, self.pivot_e, self.pivot_s
+    def pivot_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The NLP's pivot and edge rows: (a, e, s, c, d)."""
+        return self.pivot_a, self.pivot_e, self.pivot_s, self.edge_c, self.edge_d
 
 
 def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_planes: int,
@@ -259,6 +298,7 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
     b = np.ones((H, F))
     K = max_pivots
     pivot_a, pivot_e, pivot_s = np.zeros((H, K, 3)), np.ones((H, K)), np.zeros((H, K))
+    edge_c, edge_d = np.zeros((H, K, 3)), np.zeros((H, K, 3))
     pivots = np.zeros(H, dtype=np.int64)
     seg_lo, seg_hi = np.minimum(p, q), np.maximum(p, q)
     # The separation of each part's box from each hop's box (the largest per-axis gap; <= 0: they meet).
@@ -270,6 +310,8 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
         pivoting = np.zeros(len(hop_idx), dtype=bool)
         s_all, s_lo, s_hi = np.zeros(len(hop_idx)), np.zeros(len(hop_idx)), np.zeros(len(hop_idx))
         normal, support = np.zeros((len(hop_idx), 3)), np.zeros(len(hop_idx))
+        edge = np.zeros(len(hop_idx), dtype=bool)
+        corner, direction = np.zeros((len(hop_idx), 3)), np.zeros((len(hop_idx), 3))
         inset = _NORMAL_INSET_M
         # Only box parts whose bounding box is near enough can pivot (the boxes' separation is at
         # most the distance): the nearest points are sought for those alone.
@@ -289,21 +331,31 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
             lo_p, hi_p = parts.lo[part_idx[near]], parts.hi[part_idx[near]]
             support[near] = (np.einsum("td,td->t", normal[near], (hi_p + lo_p) / 2.0)
                              + np.einsum("td,td->t", np.abs(normal[near]), (hi_p - lo_p) / 2.0))   # padded box
+            edge[near], corner[near], direction[near] = _edge_rows(hp, pp, nearest, toward, lo_p, hi_p)
     fallback, planes = [], np.zeros(H, dtype=np.int64)
     box_lo, box_hi = np.full((H, 3), -np.inf), np.full((H, 3), np.inf)
     for h in range(H):
         mine = np.flatnonzero(hop_idx == h)
         mine = mine[np.argsort(gap_all[mine], kind="stable")] if len(mine) else mine
-        near, rows = [], 0
+        near, rows, edge_rows = [], 0, 0
         for k in mine if no_pivots is None or not no_pivots[h] else ():
+            if not pivoting[k]:
+                continue
+            if edge[k]:                                 # exact: the line passes the edge on the free side
+                if edge_rows == K:
+                    continue
+                edge_c[h, edge_rows], edge_d[h, edge_rows] = corner[k], direction[k]
+                edge_rows += 1
+                near.append(k)
+                continue
             at = (s_lo[k], s_hi[k]) if s_hi[k] - s_lo[k] > _STRETCH_SHARE else (s_all[k],)
-            if not pivoting[k] or rows + len(at) > K:
+            if rows + len(at) > K:
                 continue
             for s_k in at:                              # -n . x(s) <= -support: the point stays beyond
                 pivot_a[h, rows], pivot_e[h, rows], pivot_s[h, rows] = -normal[k], -support[k], s_k
                 rows += 1
             near.append(k)
-        pivots[h] = rows
+        pivots[h] = rows + edge_rows
         rows_a, rows_b, left_out = [], [], []
         for k in mine:
             if k in near:
@@ -333,5 +385,5 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
             b[h, :n_planes] = rows_b
         planes[h] = n_planes
     relay_lo, relay_hi = np.maximum(box_lo[:-1], box_lo[1:]), np.minimum(box_hi[:-1], box_hi[1:])
-    return HopRegions(A, b, pivot_a, pivot_e, pivot_s, relay_lo, relay_hi,
+    return HopRegions(A, b, pivot_a, pivot_e, pivot_s, edge_c, edge_d, relay_lo, relay_hi,
                       tuple(fallback), planes, pivots)

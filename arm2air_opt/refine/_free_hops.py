@@ -4,18 +4,19 @@ The corridor model holds each hop in one free region, so its optimum is only the
 that restriction: a verified chain whose hops cross region boundaries can be shorter in its
 longest hop (several per cent on cluttered maps). This stage grows a free convex polytope
 around every hop of the chain (``corridors.hop_regions``: a trust box, one separating plane per
-nearby building, and pivot rows that let a hop turn about the corner of a box it touches),
-re-solves the refinement NLP with each hop held there, grows the polytopes again around the
-moved hops, and goes on while a round shortens the longest hop by at least ``_MIN_GAIN``.
-Each round's chain goes through the exact verifier. A pivot row is a linearisation, so the
-relays at the ends of a hop with pivot rows move at most a step per round (a trust region,
-``_STEP_SHARE`` of r_max at first, grown by ``_STEP_GROW`` after each verified round). Where
-a round's chain cuts a corner, the furthest share of its move that verifies is kept (a batch
-of the verifier, no NLP), those relays' steps are halved, and after ``_HALVINGS`` halvings the
-hop gets planes alone (its polytope then holds it, exactly) until a round verifies whole. A
-round that gains less than
-``_MIN_GAIN`` ends the stage, and so does one whose chain fails for another reason; the chain
-before it stands. Rounds at most: ``RefineOptions.free_hop_rounds``.
+nearby building, and rows that let a hop turn about a box it touches: an edge row, exact, where
+the box's nearest feature is an edge, else a pivot row), re-solves the refinement NLP with each
+hop held there, grows the polytopes again around the moved hops, and goes on while a round
+shortens the longest hop by at least ``_MIN_GAIN``. Each round's chain goes through the exact
+verifier. A pivot row is a linearisation, and an edge row holds only while the edge stays the
+box's nearest feature, so the relays at the ends of a hop with such rows move at most a step
+per round (a trust region, ``_STEP_SHARE`` of r_max at first, grown by ``_STEP_GROW`` after
+each verified round). Where a round's chain cuts a corner, the furthest share of its move that
+verifies is kept (a batch of the verifier, no NLP), those relays' steps are halved, and after
+``_HALVINGS`` halvings the hop gets planes alone (its polytope then holds it, exactly) until a
+round verifies whole. A round that gains less than ``_MIN_GAIN`` ends the stage, and so does one
+whose chain fails for another reason; the chain before it stands. Rounds at most:
+``RefineOptions.free_hop_rounds``.
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ def free_hop_refinement(ctx: SolveContext, best: Candidate | None) -> Candidate 
     # ``_HALVINGS`` cuts, until a round verifies (then they may pivot again, at the shorter step).
     planes_only = np.zeros(n + 1, dtype=bool)
     halvings = np.zeros(n + 1, dtype=np.int64)
+    duals = None
     for _ in range(opts.free_hop_rounds):
         if ctx.out_of_time("free-hop refinement"):
             break
@@ -112,10 +114,12 @@ def free_hop_refinement(ctx: SolveContext, best: Candidate | None) -> Candidate 
         limited = pivoting[:-1] | pivoting[1:]              # relay i ends hops i and i + 1
         reach = np.where(limited, step, np.inf)[:, None]
         lo, hi = np.maximum(grown.relay_lo, best.relays - reach), np.minimum(grown.relay_hi, best.relays + reach)
-        # The previous round's multipliers: fewer iterations (used where the NLP's shape matches).
-        duals = (best.nlp.lam_x, best.nlp.lam_g) if gained and best.nlp is not None else None
         found = ctx.polish_in(label, best.relays, A, b, best.prior if best.prior is not None else best.relays,
                               pivots=grown.pivot_rows, relay_box=(lo, hi), duals=duals)
+        if found.nlp is not None and found.nlp.success:
+            # this round's multipliers start the next round's NLP (where its shape matches), a
+            # round that cut a corner too: its problem differs from the next one by a step
+            duals = (found.nlp.lam_x, found.nlp.lam_g)
         cut = ~found.metrics.hop_los & pivoting
         if not found.feasible and cut.any():
             # A pivot cut a corner: shorter steps for the relays at the hops it cut (after

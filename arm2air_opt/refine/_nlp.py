@@ -7,6 +7,7 @@ Decision variables: the relays X (N, 3) and s, the bottleneck capacity (epigraph
                 ||x_{h+1} - x_h||^2 <= r_max^2   (range)
                 A_h x_h <= b_h, A_h x_{h+1} <= b_h (LoS: both ends in the hop's free region)
                 (1-s_k) a_k.x_h + s_k a_k.x_{h+1} <= e_k (optional pivot rows: one point of the hop)
+                ((x_{h+1} - x_h) x (c_k - x_h)) . d_k >= 0 (optional edge rows: the hop's line passes an edge)
                 ||x_i - x_j||^2 >= d_safe^2      (separation, every node pair but g-t)
                 lo <= x_i <= hi                  (workspace box and altitude corridor)
                 ||x_i - p_i||^2 <= R^2           (speed limit; only the ``speed_limit`` build)
@@ -20,6 +21,9 @@ processing-delay term lambda_tau (N+1) tau.
 
 Pivot rows keep one point of a hop (at its parameter s_k) beyond a building's plane: the
 free-hop refinement's linearised clearance, which lets a hop turn about a building's corner.
+An edge row is exact where a hop passes a box's edge: seen along the edge (direction d_k, its
+sign the side the box lies on), the hop's line keeps the edge's point c_k on the box's side;
+with the box's nearest feature that edge, the line then misses the box whatever the turn.
 
 The problem is built once per (N, region rows, pivot rows) as a parametric ``nlpsol`` and
 re-solved with new data (endpoints, prior, regions, channel, weights); primal and primal-dual warm starts
@@ -123,11 +127,15 @@ class RefinementNLP:
         pa = ca.SX.sym("pa", K * 3, H)         # column h: pivot rows of hop h, (k, d) k-major
         pe = ca.SX.sym("pe", K, H)
         ps = ca.SX.sym("ps", K, H)
+        pc = ca.SX.sym("pc", K * 3, H)         # column h: edge rows of hop h, a point of each edge
+        pd = ca.SX.sym("pd", K * 3, H)         # and its direction, signed (k, d) k-major
+        pf = ca.SX.sym("pf", K, H)             # 0 on an edge row in use, 1 on an unused one (0 <= 1)
         r_max, d_safe = ca.SX.sym("r_max"), ca.SX.sym("d_safe")
         snr1, alpha, bw, packet = ca.SX.sym("snr1"), ca.SX.sym("alpha"), ca.SX.sym("bw_mhz"), ca.SX.sym("L_mbit")
         lam_delay, lam_move = ca.SX.sym("lam_delay"), ca.SX.sym("lam_move")
         p = ca.vertcat(g, t, ca.vec(X0), ca.vec(A), ca.vec(b), r_max, d_safe, snr1, alpha, bw, packet,
-                       lam_delay, lam_move, ca.vec(pa), ca.vec(pe), ca.vec(ps))
+                       lam_delay, lam_move, ca.vec(pa), ca.vec(pe), ca.vec(ps), ca.vec(pc), ca.vec(pd),
+                       ca.vec(pf))
         if self.speed_limit:
             anchor, radius = ca.SX.sym("anchor", 3, n), ca.SX.sym("radius")
             p = ca.vertcat(p, ca.vec(anchor), radius)
@@ -165,6 +173,13 @@ class RefinementNLP:
                 s_h = ps[:, h]
                 pivots.append((1 - s_h) * (Ph @ nodes[:, h]) + s_h * (Ph @ nodes[:, h + 1]) - pe[:, h])
             block("pivot", ca.vertcat(*pivots), -np.inf, 0.0)
+            edges = []
+            for h in range(H):
+                u = nodes[:, h + 1] - nodes[:, h]
+                for k in range(K):
+                    c_k, d_k = pc[3 * k:3 * k + 3, h], pd[3 * k:3 * k + 3, h]
+                    edges.append(-ca.dot(ca.cross(u, c_k - nodes[:, h]), d_k) - pf[k, h])
+            block("edge", ca.vertcat(*edges), -np.inf, 0.0)
         pairs = [(i, j) for i in range(n + 2) for j in range(i + 1, n + 2)
                  if not (i == 0 and j == n + 1)]
         self.pairs = np.array(pairs)
@@ -203,7 +218,8 @@ class RefinementNLP:
                    speed: tuple[np.ndarray, float] | None = None) -> np.ndarray:
         """The parameter vector: prior (N, 3), region rows A (N+1, F', 3) and b (N+1, F'),
         F' <= F (padded here with 0.x <= 1), pivot rows (a (N+1, K', 3), e (N+1, K'),
-        s (N+1, K')), K' <= K (padded likewise), and ``speed`` = (anchors (N, 3), R metres),
+        s (N+1, K'), and optionally the edge rows' points and signed directions c, d
+        (N+1, K', 3)), K' <= K (padded likewise), and ``speed`` = (anchors (N, 3), R metres),
         which the ``speed_limit`` build requires and the plain one refuses."""
         if (speed is not None) != self.speed_limit:
             raise InputError("speed", None if speed is None else "given",
@@ -216,11 +232,14 @@ class RefinementNLP:
         Ap[:, :A.shape[1]] = A
         bp[:, :A.shape[1]] = b
         pa, pe, ps = np.zeros((H, K, 3)), np.ones((H, K)), np.zeros((H, K))
+        pc, pd = np.zeros((H, K, 3)), np.zeros((H, K, 3))
         if pivots is not None:
             k = pivots[1].shape[1]
             if k > K:
                 raise InputError("pivots", pivots[1].shape, f"have more than {K} rows per hop")
-            pa[:, :k], pe[:, :k], ps[:, :k] = pivots
+            pa[:, :k], pe[:, :k], ps[:, :k] = pivots[:3]
+            if len(pivots) == 5:
+                pc[:, :k], pd[:, :k] = pivots[3:]
         ch = scenario.channel
         return np.concatenate([
             scenario.gateway, scenario.target, np.asarray(prior, float).reshape(n, 3).ravel(),
@@ -228,6 +247,9 @@ class RefinementNLP:
             [scenario.r_max, scenario.d_safe, ch.snr_at_1m, ch.pathloss_exponent, ch.bandwidth_hz / MBIT,
              ch.packet_bits / MBIT, weights.delay, weights.move],
             pa.reshape(H, K * 3).T.ravel(order="F"), pe.T.ravel(order="F"), ps.T.ravel(order="F"),
+            pc.reshape(H, K * 3).T.ravel(order="F"), pd.reshape(H, K * 3).T.ravel(order="F"),
+            # unused edge rows read 0 <= 1: a row held at its bound would leave IPOPT a degenerate slack
+            (~np.any(pd != 0.0, axis=2)).astype(float).T.ravel(order="F"),
             *(() if speed is None else (np.asarray(speed[0], float).reshape(n, 3).ravel(), [float(speed[1])])),
         ])
 
