@@ -35,7 +35,8 @@ from ._warmstart import ChainStart, WarmStart
 __all__ = ["TrackInputs", "arm2air_tracker", "keep_speed", "resolve_tracker"]
 
 _LIGHT_ROUNDS = 2        # re-assignments after the first polish of the light path, each one polish
-_GOAL_EVERY = 4          # steps between two plain solves of the goal the light path migrates toward
+_GOAL_EVERY = 4          # steps between two plain solves of the goal the light path migrates toward,
+_GOAL_EVERY_MAX = 8      # doubled up to this after a goal not worth migrating to (the light path keeps up)
 _GOAL_GAIN = 0.03        # a goal this much above the light path's bottleneck is worth migrating to
 _MIGRATE_DIP = 0.1       # a migration step may lose this share of the light path's bottleneck
 _AT_RISK = 0.5           # ... and any share once the light path is below this share of the goal's
@@ -180,17 +181,23 @@ def light_step(ctx: SolveContext, duals: tuple | None = None):
 
 class _Goal:
     """The chain the light path migrates toward: a plain solve of a recent step (no speed limit),
-    refreshed every ``_GOAL_EVERY`` steps and whenever the light path fails."""
+    refreshed whenever the light path fails and every ``every`` steps: ``_GOAL_EVERY``, doubled
+    (up to ``_GOAL_EVERY_MAX``) after each refresh that finds no goal worth migrating to."""
 
     def __init__(self) -> None:
         self.relays: np.ndarray | None = None
         self.c_bot_bps = 0.0
         self.age = 0
+        self.every = _GOAL_EVERY
 
     def due(self, light) -> bool:
-        return self.relays is None or self.age >= _GOAL_EVERY or not light.feasible
+        return self.relays is None or self.age >= self.every or not light.feasible
 
-    def refresh(self, ctx: SolveContext, inputs: TrackInputs) -> None:
+    def worth(self, c_light: float) -> bool:
+        """Whether the goal's bottleneck is ``_GOAL_GAIN`` above ``c_light`` (bit/s)."""
+        return self.relays is not None and self.c_bot_bps > (1 + _GOAL_GAIN) * c_light
+
+    def refresh(self, ctx: SolveContext, inputs: TrackInputs, c_light: float) -> None:
         limit = min(_GOAL_SHARE * inputs.time_limit, max(ctx.left(), 1e-3))
         with ctx.timed("goal"):
             res = solve(ctx.scenario, time_limit=limit, options=ctx.options, corridors=inputs.corridors,
@@ -198,6 +205,7 @@ class _Goal:
         self.age = 0
         if res.feasible:
             self.set(res.chain[1:-1], float(res.metrics.c_bot_bps))
+        self.every = _GOAL_EVERY if self.worth(c_light) else min(2 * self.every, _GOAL_EVERY_MAX)
 
     def set(self, relays: np.ndarray, c_bot_bps: float) -> None:
         self.relays, self.c_bot_bps = relays, c_bot_bps
@@ -213,23 +221,24 @@ def _toward_goal(ctx: SolveContext, goal: _Goal):
 
 
 def arm2air_step(ctx: SolveContext, inputs: TrackInputs, goal: _Goal) -> Result:
-    """One ``arm2air`` tracking step: the light path; the goal (refreshed when due) approached
-    within the speed limit, taken while it stays connected and the goal is worth it (its
-    bottleneck ``_GOAL_GAIN`` above the light path's), else the better of the two; the full
+    """One ``arm2air`` tracking step: the light path; where the goal (refreshed when due) is
+    worth it (its bottleneck ``_GOAL_GAIN`` above the light path's), the goal approached within
+    the speed limit, taken while the migration stays affordable, else the better of the two; the full
     pipeline from the previous chain when neither is feasible."""
     light = light_step(ctx)
     best, path = light, "light"
+    c_light = light.metrics.c_bot_bps if light.feasible else 0.0
     goal.age += 1
     if goal.due(light) and not ctx.out_of_time("goal"):
-        goal.refresh(ctx, inputs)
-    if goal.relays is not None and not ctx.out_of_time("toward the goal"):
+        goal.refresh(ctx, inputs, c_light)
+    # Toward a goal only where it is worth it: within _GOAL_GAIN the light path's free-hop
+    # rounds already follow the same chain, and a polish per step would double the step's cost.
+    if goal.worth(c_light) and not ctx.out_of_time("toward the goal"):
         moved = _toward_goal(ctx, goal)
-        c_light = light.metrics.c_bot_bps if light.feasible else 0.0
-        worth = goal.c_bot_bps > (1 + _GOAL_GAIN) * c_light
         # A migration may cost a little on the way (a topology switch dips), never much while
         # the old chain still serves; once that chain has fallen far below the goal it goes on.
         affordable = moved.metrics.c_bot_bps >= (1 - _MIGRATE_DIP) * c_light or c_light < _AT_RISK * goal.c_bot_bps
-        if moved.feasible and ((worth and affordable) or better(light, moved) is moved):
+        if moved.feasible and (affordable or better(light, moved) is moved):
             best, path = moved, "goal"
     if not best.feasible and not ctx.out_of_time("the pipeline"):
         ctx.record.track_path = "fallback"
