@@ -18,17 +18,25 @@ clear of every part: the refinement NLP can then move the ends anywhere inside, 
 polytope around the moved hop lets it go further.
 
 A plane that holds both ends cannot let a hop turn about the corner it touches (the turn takes
-one end across the plane), so a box part nearer than ``pivot_within_m`` gets a pivot row
-instead: the hop's point nearest the box (at its parameter s; both ends of the stretch that
-runs within ``_STRETCH_TOL_M`` of it, where the hop runs along a face) stays beyond the box's
-supporting plane normal to the line between them, the signed distance linearised at the
-segment. A pivot row is exact to first order only: the caller verifies the chain it gives and
-shortens the relays' steps where a hop then cuts a corner. Where the box's nearest feature is
-an edge, well inside its normal cone, the box gets an edge row instead (the NLP's bilinear row:
-seen along the edge, the hop's line passes the padded box's edge on the free side), exact while
-the edge stays the nearest feature: on 20 fresh maps (seed 53 of ``studies.bench_verifier_gain``,
-where ``_EDGE_CONE`` was set) it cut the rounds that cut a corner from 42 of 95 to 16 of 79. Parts are grown by the clearance
-plus ``SOLVER_PAD_M``, as the corridors are, so the NLP's tolerances keep line of sight.
+one end across the plane), so a box part nearer than ``pivot_within_m`` gets rows that let it
+turn instead, by the box's feature nearest the hop:
+
+- an edge (well inside its normal cone): an edge row, the NLP's bilinear row (seen along the
+  edge, the hop's line passes the padded box's edge on the free side), exact while the edge
+  stays the nearest feature;
+- a face: the hop held beyond the face's plane at both ends of its run over the face, by a
+  pivot row at an end of the hop and by an edge row where the run crosses the face's edge (a
+  row at a fixed parameter there would slip as the hop slides along the face);
+- else (a hop along an edge, or inside the pad): pivot rows, the hop's point nearest the box
+  (at its parameter s; both ends of the stretch that runs within ``_STRETCH_TOL_M`` of it)
+  beyond the box's supporting plane normal to the line between them, the signed distance
+  linearised at the segment: exact to first order only.
+
+The caller verifies the chain these rows give and shortens the relays' steps where a hop then
+cuts a corner. On 20 fresh maps (seed 53 of ``studies.bench_verifier_gain``, where
+``_EDGE_CONE`` was set) the edge and face rows cut the rounds that cut a corner from 42 of 95
+(pivot rows alone) to 1 of 53. Parts are grown by the clearance plus ``SOLVER_PAD_M``, as the
+corridors are, so the NLP's tolerances keep line of sight.
 
 A hop that needs more than ``max_planes`` planes has its trust box shrunk until the parts
 left without a plane fall outside it; where that cannot be done (a part without a plane
@@ -229,6 +237,14 @@ def _near_stretch(p, q, lo, hi, s, dist, tol):
     return end(np.zeros_like(s)), end(np.ones_like(s))
 
 
+def _outside(toward: np.ndarray) -> np.ndarray:
+    """(T, 3): the coordinates in which a hop's nearest point lies beyond its box (``toward``,
+    from the inset box to the point), by at least ``_EDGE_CONE`` of the distance: one for a
+    face, two for an edge. A direction within that of a face counts as the face's: a turn of a
+    step could take the edge's row, held, into the box about the edge."""
+    return np.abs(toward) >= _EDGE_CONE * np.linalg.norm(toward, axis=1)[:, None]
+
+
 def _edge_rows(p, q, nearest, toward, lo, hi):
     """Which hops p -> q (T, 3) pass their box [lo, hi] (the padded box) nearest at an edge
     (``toward``, from the inset box to the hop's nearest point ``nearest``, leaves exactly two
@@ -237,14 +253,11 @@ def _edge_rows(p, q, nearest, toward, lo, hi):
     line on the free side, over the hop's length across the edge (so that the row reads in
     metres). A hop nearly along the edge (cosine above ``_EDGE_PARALLEL``) gets none: seen
     along the edge it is nearly a point, and its contact is a face's."""
-    out = np.abs(toward) > 1e-12
+    out = _outside(toward)
     axis = np.argmin(out, axis=1)                       # the edge's direction: the one coordinate left
     u = q - p
     along = np.abs(u[np.arange(len(u)), axis]) / np.maximum(np.linalg.norm(u, axis=1), 1e-300)
-    # Within the edge's normal cone by a margin: a turn of a step keeps the edge the box's nearest
-    # feature (nearer a face, the line could turn into the box about the edge with the row held).
-    inside_cone = np.all(~out | (np.abs(toward) >= _EDGE_CONE * np.linalg.norm(toward, axis=1)[:, None]), axis=1)
-    edge = (out.sum(axis=1) == 2) & (along < _EDGE_PARALLEL) & inside_cone
+    edge = (out.sum(axis=1) == 2) & (along < _EDGE_PARALLEL)
     corner = np.where(out, np.where(toward > 0, hi, lo), nearest)
     d = np.zeros_like(u)
     d[np.arange(len(u)), axis] = 1.0
@@ -253,6 +266,43 @@ def _edge_rows(p, q, nearest, toward, lo, hi):
     # over the hop's length across the edge: the row is then the line's distance from the edge, in metres
     across = np.linalg.norm(np.cross(u, d), axis=1)
     return edge & (side != 0), corner, d * (side / np.maximum(across, 1e-300))[:, None]
+
+
+def _over_face(p, q, toward, lo, hi):
+    """Which hops p -> q (T, 3) pass their box [lo, hi] (the padded box) nearest at a face
+    (``toward`` leaves one coordinate), and for those the hop's parameters (s_lo, s_hi) (T,)
+    where it runs over the face (its other two coordinates within the face's): held beyond the
+    face's plane at both, the hop is beyond it all the way over the face (its distance to the
+    plane is linear in s). Where an end is the hop's crossing of an edge of the face (not an end
+    of the hop), a row at that s would not hold as the hop slides along the face; an edge row at
+    that edge does (``ends_edge`` (T, 2), the rows' points and signed directions (T, 2, 3))."""
+    out = _outside(toward)
+    face = out.sum(axis=1) == 1
+    u = q - p
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a, b = (lo - p) / u, (hi - p) / u
+    enter, leave = np.minimum(a, b), np.maximum(a, b)
+    inside = (p >= lo) & (p <= hi)                         # a coordinate that does not change
+    enter = np.where(out | (u == 0), np.where(out | inside, -np.inf, np.inf), enter)
+    leave = np.where(out | (u == 0), np.where(out | inside, np.inf, -np.inf), leave)
+    rows = np.arange(len(p))
+    ends = np.stack([enter.max(axis=1), leave.min(axis=1)], axis=1)            # (T, 2)
+    crossed = np.stack([enter.argmax(axis=1), leave.argmin(axis=1)], axis=1)   # the axis of each crossing
+    normal_axis = np.argmax(out, axis=1)
+    at_edge = (ends > 0.0) & (ends < 1.0) & (crossed != normal_axis[:, None])
+    ends = np.clip(ends, 0.0, 1.0)
+    plane = np.where(toward[rows, normal_axis] > 0, hi[rows, normal_axis], lo[rows, normal_axis])
+    corners = p[:, None] + ends[..., None] * u[:, None]                         # (T, 2, 3)
+    corners[rows, :, normal_axis] = plane[:, None]
+    axis = np.where(at_edge, 3 - normal_axis[:, None] - crossed, 0)            # the edge's direction
+    d = np.zeros((len(p), 2, 3))
+    d[rows[:, None], [0, 1], axis] = 1.0
+    centre = (lo + hi) / 2.0
+    side = np.sign(np.einsum("ted,ted->te", np.cross(u[:, None], (centre - p)[:, None]), d))
+    across = np.linalg.norm(np.cross(u[:, None], d), axis=2)
+    ends_edge = at_edge & (side != 0) & (across > (1.0 - _EDGE_PARALLEL) * np.linalg.norm(u, axis=1)[:, None])
+    d = d * (side / np.maximum(across, 1e-300))[..., None]
+    return face & (ends[:, 1] > ends[:, 0]), ends[:, 0], ends[:, 1], ends_edge, corners, d
 
 
 @dataclass(frozen=True, eq=False)
@@ -310,7 +360,9 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
         pivoting = np.zeros(len(hop_idx), dtype=bool)
         s_all, s_lo, s_hi = np.zeros(len(hop_idx)), np.zeros(len(hop_idx)), np.zeros(len(hop_idx))
         normal, support = np.zeros((len(hop_idx), 3)), np.zeros(len(hop_idx))
-        edge = np.zeros(len(hop_idx), dtype=bool)
+        edge, face = np.zeros(len(hop_idx), dtype=bool), np.zeros(len(hop_idx), dtype=bool)
+        ends_edge = np.zeros((len(hop_idx), 2), dtype=bool)
+        ends_c, ends_d = np.zeros((len(hop_idx), 2, 3)), np.zeros((len(hop_idx), 2, 3))
         corner, direction = np.zeros((len(hop_idx), 3)), np.zeros((len(hop_idx), 3))
         inset = _NORMAL_INSET_M
         # Only box parts whose bounding box is near enough can pivot (the boxes' separation is at
@@ -332,6 +384,20 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
             support[near] = (np.einsum("td,td->t", normal[near], (hi_p + lo_p) / 2.0)
                              + np.einsum("td,td->t", np.abs(normal[near]), (hi_p - lo_p) / 2.0))   # padded box
             edge[near], corner[near], direction[near] = _edge_rows(hp, pp, nearest, toward, lo_p, hi_p)
+            face[near], over_lo, over_hi, ends_edge[near], ends_c[near], ends_d[near] = \
+                _over_face(hp, pp, toward, lo_p, hi_p)
+            s_lo[near] = np.where(face[near], over_lo, s_lo[near])
+            s_hi[near] = np.where(face[near], over_hi, s_hi[near])
+            # a face's rows hold the hop beyond the face's own plane
+            on_face = near[face[near]]
+            if len(on_face):
+                axis_n = np.argmax(_outside(toward[face[near]]), axis=1)
+                sign = np.sign(toward[face[near]][np.arange(len(on_face)), axis_n])
+                normal[on_face] = 0.0
+                normal[on_face, axis_n] = sign
+                lo_f, hi_f = parts.lo[part_idx[on_face]], parts.hi[part_idx[on_face]]
+                support[on_face] = np.where(sign > 0, hi_f[np.arange(len(on_face)), axis_n],
+                                            -lo_f[np.arange(len(on_face)), axis_n])
     fallback, planes = [], np.zeros(H, dtype=np.int64)
     box_lo, box_hi = np.full((H, 3), -np.inf), np.full((H, 3), np.inf)
     for h in range(H):
@@ -349,9 +415,14 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
                 near.append(k)
                 continue
             at = (s_lo[k], s_hi[k]) if s_hi[k] - s_lo[k] > _STRETCH_SHARE else (s_all[k],)
-            if rows + len(at) > K:
+            by_edge = ends_edge[k] if face[k] and len(at) == 2 else np.zeros(len(at), dtype=bool)
+            if rows + int(np.sum(~by_edge)) > K or edge_rows + int(np.sum(by_edge)) > K:
                 continue
-            for s_k in at:                              # -n . x(s) <= -support: the point stays beyond
+            for end, s_k in enumerate(at):              # -n . x(s) <= -support: the point stays beyond
+                if by_edge[end]:                        # ... or the line passes the face's edge there
+                    edge_c[h, edge_rows], edge_d[h, edge_rows] = ends_c[k, end], ends_d[k, end]
+                    edge_rows += 1
+                    continue
                 pivot_a[h, rows], pivot_e[h, rows], pivot_s[h, rows] = -normal[k], -support[k], s_k
                 rows += 1
             near.append(k)
