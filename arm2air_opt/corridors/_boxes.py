@@ -21,6 +21,7 @@ _MAX_GRID_CELLS = 40_000_000
 # Cells scanned at a time for the next uncovered seed (the first in flat order, as a scan of
 # the whole grid would find, without rescanning the covered prefix for every seed)
 _SEED_SCAN = 4096
+_ORDERS = ((0, 1, 2), (1, 0, 2))  # growth orders of each seed's boxes: long streets along x and along y
 
 
 def _inflated_boxes(scn: Scenario, margin: float, d_lo, d_hi) -> tuple[np.ndarray, np.ndarray]:
@@ -39,8 +40,10 @@ def _axis_coords(lo: float, hi: float, faces: np.ndarray) -> np.ndarray:
     return c
 
 
-def _free_boxes(d_lo, d_hi, p_lo, p_hi, deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Maximal free boxes (R, 3) lo, hi covering every free cell, largest volume first."""
+def _grown_boxes(d_lo, d_hi, p_lo, p_hi, deadline: float | None = None) -> tuple[list, list, list]:
+    """The grid coordinates per axis, every box grown from a seed cell as grid indices
+    [lo0, lo1, lo2, hi0, hi1, hi2] (with repeats and boxes inside others), and the index into
+    ``_ORDERS`` of the growth order of each."""
     coords = [_axis_coords(d_lo[k], d_hi[k], np.concatenate([p_lo[:, k], p_hi[:, k]])) for k in range(3)]
     centres = [0.5 * (c[:-1] + c[1:]) for c in coords]
     shape = tuple(len(c) for c in centres)
@@ -72,7 +75,7 @@ def _free_boxes(d_lo, d_hi, p_lo, p_hi, deadline: float | None = None) -> tuple[
 
     covered = occ.copy(order="C")
     flat = covered.reshape(-1)        # a view (C order): covering a box shows here
-    found = []
+    found, grown_by = [], []
     cursor = 0                        # every cell before it is covered, and stays so
     while True:
         _check_deadline(deadline, "the box decomposition")
@@ -84,10 +87,17 @@ def _free_boxes(d_lo, d_hi, p_lo, p_hi, deadline: float | None = None) -> tuple[
             break
         cursor += int(free[0])
         cell = np.unravel_index(cursor, shape)
-        for order in ((0, 1, 2), (1, 0, 2)):  # long streets along x and along y
+        for n, order in enumerate(_ORDERS):
             box = grow(cell, order)
             found.append(box)
+            grown_by.append(n)
             covered[box[0] : box[3], box[1] : box[4], box[2] : box[5]] = True
+    return coords, found, grown_by
+
+
+def _free_boxes(d_lo, d_hi, p_lo, p_hi, deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Maximal free boxes (R, 3) lo, hi covering every free cell, largest volume first."""
+    coords, found, _ = _grown_boxes(d_lo, d_hi, p_lo, p_hi, deadline)
     if not found:
         return np.zeros((0, 3)), np.zeros((0, 3))
     boxes = np.unique(np.array(found, dtype=np.int64), axis=0)

@@ -18,12 +18,17 @@ Two decompositions:
 - ``"boxes"`` (cities of axis-aligned Box parts): exact. The grid is coordinate-compressed
   from the domain bounds and the inflated boxes' faces, so each cell is wholly free or
   wholly occupied; every free cell is covered by maximal free boxes grown from seed cells.
+  Where that one grid would be too large (its cells are the product of the distinct face
+  coordinates, ``_boxes._MAX_GRID_CELLS``), the reach box is split into tiles that each get
+  their own grid and the tiles' boxes are regrown across the cuts (``_tiles``); the
+  ``decomposition`` field says which ran (``"grid"`` or ``"tiled"``).
 - ``"iris"`` (any convex parts): Drake's IRIS grown from greedy seeds until a measured
   coverage target is met. Regions are free by IRIS's separating planes; coverage is partial.
 
 Coverage is the fraction of a fixed-seed uniform sample of free points that lies in the union
-of the regions, measured for IRIS and for a capped box set; the full box decomposition covers
-every free cell by construction (coverage 1, which the tests measure).
+of the regions, measured for IRIS, for the tiled boxes and for a capped box set; the full
+single-grid box decomposition covers every free cell by construction (coverage 1, which the
+tests measure).
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from .. import _validate as v
 from .._errors import InputError, ScenarioError
 from ..scene._geometry import Box, ObstacleSet
 from ..scene._scenario import Scenario
-from ._boxes import _free_boxes, _inflated_boxes
+from ._boxes import _inflated_boxes
 from ._iris import _IRIS_MAX_REGIONS, _endpoint_boxes, _iris_regions
 from ._regions import (
     _CONTAIN_TOL,
@@ -49,11 +54,13 @@ from ._regions import (
     _contains,
     _covered_fraction,
     _domain,
+    _in_any_box,
     _near_parts,
     _pad,
     _polytope_adjacency,
     _touching,
 )
+from ._tiles import box_decomposition
 
 __all__ = [
     "SOLVER_PAD_M",
@@ -65,6 +72,8 @@ COVERAGE_SAMPLES = 20_000   # uniform draws in the domain before rejecting occup
 COVERAGE_SEED = 20_240_601  # fixed: coverage figures are comparable run to run
 METHODS = ("auto", "boxes", "iris")
 KINDS = ("boxes", "iris")
+# which decomposition built the regions, by kind (None: regions given by hand)
+DECOMPOSITIONS = {"boxes": ("grid", "tiled"), "iris": ("iris",)}
 
 SOLVER_PAD_M = 1e-3         # m: corridors keep this much beyond the clearance (see the docstring)
 
@@ -90,6 +99,9 @@ class Corridors:
     count), symmetric with a True diagonal. ``lo``/``hi`` (R, 3) are the box bounds when
     ``kind == "boxes"`` and None otherwise. ``coverage`` is the measured fraction of free
     volume inside the union (NaN when built without a scenario to measure against).
+    ``decomposition`` names how ``free_space_corridors`` built them: ``"grid"`` (the exact
+    single-grid box decomposition), ``"tiled"`` (the box decomposition tile by tile, for cities
+    too large for one grid) or ``"iris"``; None for regions given by hand.
     """
 
     A: np.ndarray
@@ -101,6 +113,7 @@ class Corridors:
     hi: np.ndarray | None
     coverage: float
     build_time_s: float
+    decomposition: str | None = None
 
     def __post_init__(self) -> None:
         a = _input_array(self.A, "A", (None, None, 3))
@@ -139,6 +152,9 @@ class Corridors:
             if self.lo is not None or self.hi is not None:
                 raise InputError("lo", self.lo, 'box bounds are only given when kind == "boxes"')
             lo = hi = None
+        if self.decomposition is not None and self.decomposition not in DECOMPOSITIONS[kind]:
+            raise InputError("decomposition", self.decomposition,
+                             f"must be None or one of {list(DECOMPOSITIONS[kind])} when kind == {kind!r}")
         if isinstance(self.coverage, bool) or not isinstance(self.coverage, (int, float, np.floating)):
             raise InputError("coverage", self.coverage, "must be a number")
         coverage = float(self.coverage)
@@ -249,20 +265,21 @@ def free_space_corridors(scn: Scenario, *, method: str = "auto", margin_m: float
     t0 = time.perf_counter()
     if method == "boxes":
         d_lo, d_hi = _domain(scn)
-        lo, hi = _free_boxes(d_lo, d_hi, *_inflated_boxes(scn, margin, d_lo, d_hi), deadline)
-        # Every maximal box kept covers every free cell (tests measure it): coverage 1 without
-        # the sample, which would cost half the build; a capped set is measured.
+        lo, hi, decomposition = box_decomposition(d_lo, d_hi, *_inflated_boxes(scn, margin, d_lo, d_hi), deadline)
+        # The single grid's maximal boxes cover every free cell (tests measure it): coverage 1
+        # without the sample, which would cost half the build; tiled and capped sets are measured.
         capped = max_regions is not None and len(lo) > max_regions
         if capped:
             lo, hi = lo[:max_regions], hi[:max_regions]
-        out = _boxes_corridors(lo, hi, margin, coverage_sample(scn, margin) if capped else _EXACT, t0)
+        exact = decomposition == "grid" and not capped
+        out = _boxes_corridors(lo, hi, margin, _EXACT if exact else coverage_sample(scn, margin), t0, decomposition)
     else:
         sample = coverage_sample(scn, margin)
         rng = np.random.default_rng(COVERAGE_SEED + 1) if rng is None else rng
         cap = _IRIS_MAX_REGIONS if max_regions is None else int(max_regions)
         regions = _iris_regions(scn, margin, cap, float(coverage_target), rng, sample, deadline)
         regions += _endpoint_boxes(scn, margin, regions)
-        out = _polytope_corridors(regions, margin, sample, t0)
+        out = _polytope_corridors(regions, margin, sample, t0, "iris")
     if cacheable:
         with _CACHE_LOCK:           # two threads that built the same corridors keep the first
             out = per_scn.setdefault(key, out)
@@ -315,7 +332,12 @@ def coverage_sample(scn: Scenario, margin_m: float, n: int = COVERAGE_SAMPLES,
     lo, hi = _domain(scn)
     pts = np.random.default_rng(seed).uniform(lo, hi, size=(n, 3))
     near = _near_parts(scn, margin, lo, hi)
-    if len(near):
+    if len(near) and all(isinstance(p, Box) for bld in scn.buildings for p in bld.parts):
+        # a Box part inflated by the margin is its bounding box grown by it: three interval
+        # tests instead of the general face-by-face test (a tenth of the time on big cities)
+        obs = scn.obstacles
+        pts = pts[~_in_any_box(pts, obs.aabb_min[near] - margin, obs.aabb_max[near] + margin, strict=True)]
+    elif len(near):
         obs = scn.obstacles
         local = ObstacleSet(obs.a[near], obs.b[near], obs.aabb_min[near], obs.aabb_max[near],
                             obs.building_of_part[near], obs.n_buildings)
@@ -353,18 +375,33 @@ def _points(points, field: str) -> np.ndarray:
 _EXACT = object()       # the sample argument of a box set known to cover all free space
 
 
-def _boxes_corridors(lo, hi, margin, sample, t0) -> Corridors:
+_ADJ_ROWS = 2_000_000     # (box, box) pairs per chunk of the box adjacency (~6 MB per mask)
+
+
+def _box_adjacency(lo, hi) -> np.ndarray:
+    """(R, R) bool: closed boxes share a point (overlap on every axis), built in row chunks so
+    that thousands of boxes need no (R, R, 3) temporary."""
+    r = len(lo)
+    adj = np.zeros((r, r), dtype=bool)
+    step = max(1, _ADJ_ROWS // max(r, 1))
+    for s in range(0, r, step):
+        bl, bh = lo[s : s + step], hi[s : s + step]
+        adj[s : s + step] = np.all((bl[:, None] <= hi[None] + _CONTAIN_TOL) & (lo[None] <= bh[:, None] + _CONTAIN_TOL),
+                                   axis=2)
+    return adj
+
+
+def _boxes_corridors(lo, hi, margin, sample, t0, decomposition: str | None = None) -> Corridors:
     eye = np.eye(3)
     a = np.broadcast_to(np.vstack([eye, -eye]), (len(lo), 6, 3)).copy()
     b = np.hstack([hi, -lo])
-    # closed intervals overlap on every axis <=> the boxes share a point
-    adj = np.all((lo[:, None] <= hi[None] + _CONTAIN_TOL) & (lo[None] <= hi[:, None] + _CONTAIN_TOL), axis=2)
+    adj = _box_adjacency(lo, hi)  # closed intervals overlap on every axis <=> the boxes share a point
     coverage = 1.0 if sample is _EXACT else _covered_fraction(a, b, lo, hi, sample)
-    return Corridors(a, b, adj, "boxes", margin, lo, hi, coverage, time.perf_counter() - t0)
+    return Corridors(a, b, adj, "boxes", margin, lo, hi, coverage, time.perf_counter() - t0, decomposition)
 
 
-def _polytope_corridors(regions, margin, sample, t0) -> Corridors:
+def _polytope_corridors(regions, margin, sample, t0, decomposition: str | None = None) -> Corridors:
     a, b = _pad(regions)
     adj = _polytope_adjacency(regions)
     coverage = _covered_fraction(a, b, None, None, sample)
-    return Corridors(a, b, adj, "iris", margin, None, None, coverage, time.perf_counter() - t0)
+    return Corridors(a, b, adj, "iris", margin, None, None, coverage, time.perf_counter() - t0, decomposition)

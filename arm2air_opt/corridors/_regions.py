@@ -19,6 +19,7 @@ __all__: list[str] = []
 _CONTAIN_TOL = 1e-9         # m: a point this far outside a face still counts as inside
 _ADJ_TOL = 1e-7             # m: slack of the iris adjacency LP (touching faces count)
 _CHUNK = 1_000_000          # (point, region, face) triples per vectorised chunk (~8 MB)
+_MAX_BINS = 64              # plan bins per axis of the point-in-boxes test
 _REACH_PAD_M = 1e-3         # m: the reach box is padded so rounding never cuts a reachable point
 
 
@@ -91,22 +92,59 @@ def _touching(a, b, p, q) -> np.ndarray:
 
 
 def _covered_fraction(a, b, lo, hi, sample) -> float:
-    """Fraction of ``sample`` in the union; regions are tried in turn on the points still
-    uncovered, so the cost falls as coverage grows."""
+    """Fraction of ``sample`` in the union; polytopes are tried in turn on the points still
+    uncovered, so the cost falls as coverage grows; boxes are binned (``_in_any_box``)."""
     if sample is None:
         return float("nan")
     if len(sample) == 0:
         return 1.0  # no free volume: vacuously covered
+    if lo is not None:
+        return float(np.mean(_in_any_box(sample, lo - _CONTAIN_TOL, hi + _CONTAIN_TOL, strict=False)))
     left = sample
     for r in range(len(b)):
-        if lo is not None:
-            inside = np.all((left >= lo[r] - _CONTAIN_TOL) & (left <= hi[r] + _CONTAIN_TOL), axis=1)
-        else:
-            inside = np.all(left @ a[r].T <= b[r] + _CONTAIN_TOL, axis=1)
+        inside = np.all(left @ a[r].T <= b[r] + _CONTAIN_TOL, axis=1)
         left = left[~inside]
         if len(left) == 0:
             break
     return 1.0 - len(left) / len(sample)
+
+
+def _in_any_box(pts, lo, hi, strict: bool) -> np.ndarray:
+    """(P,) bool: point p lies in at least one box [lo[k], hi[k]] (each (K, 3)); strictly
+    inside when ``strict``, else on or inside. The points are binned on a plan grid and each
+    bin tested against the boxes that meet it, so the work is about P times the boxes per bin,
+    not P K."""
+    pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+    out = np.zeros(len(pts), dtype=bool)
+    if len(lo) == 0 or len(pts) == 0:
+        return out
+    n = int(np.clip(np.sqrt(len(lo) / 4.0), 1, _MAX_BINS))      # about four boxes per bin and axis
+    p_min, p_max = pts.min(axis=0), pts.max(axis=0)
+    edges = [np.linspace(p_min[k], p_max[k], n + 1) for k in range(2)]
+    # bin of each point (a point on an inner edge goes to the upper bin; the last edge is closed)
+    ij = [np.clip(np.searchsorted(edges[k], pts[:, k], side="right") - 1, 0, n - 1) for k in range(2)]
+    flat = ij[0] * n + ij[1]
+    order = np.argsort(flat, kind="stable")
+    starts = np.searchsorted(flat[order], np.arange(n * n + 1))
+    # the bins a box meets (closed, so that a point on a box face is tested against it)
+    first = [np.clip(np.searchsorted(edges[k], lo[:, k], side="right") - 1, 0, n - 1) for k in range(2)]
+    last = [np.clip(np.searchsorted(edges[k], hi[:, k], side="right") - 1, 0, n - 1) for k in range(2)]
+    for i in range(n):
+        in_i = (first[0] <= i) & (last[0] >= i)
+        for j in range(n):
+            sel = order[starts[i * n + j] : starts[i * n + j + 1]]
+            if len(sel) == 0:
+                continue
+            near = np.flatnonzero(in_i & (first[1] <= j) & (last[1] >= j))
+            if len(near) == 0:
+                continue
+            bl, bh = lo[near], hi[near]
+            step = max(1, _CHUNK // (3 * len(near)))
+            for s in range(0, len(sel), step):
+                p = pts[sel[s : s + step], None]
+                hit = (p > bl) & (p < bh) if strict else (p >= bl) & (p <= bh)
+                out[sel[s : s + step]] = np.any(np.all(hit, axis=2), axis=1)
+    return out
 
 
 def _chebyshev(a, b) -> tuple[np.ndarray | None, float]:

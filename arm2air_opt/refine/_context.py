@@ -11,6 +11,7 @@ written against it alike, so they get the same budget, constraints and verifier.
 
 from __future__ import annotations
 
+import math
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -149,6 +150,9 @@ class SolveContext:
                                                        deadline=self.deadline)
         self.record.regions = self._corridors.n_regions
         self.record.corridor_kind = self._corridors.kind
+        self.record.corridor_decomposition = self._corridors.decomposition
+        coverage = self._corridors.coverage     # NaN: regions given without a scenario to measure against
+        self.record.corridor_coverage = None if math.isnan(coverage) else coverage
         return self._corridors
 
     @property

@@ -124,6 +124,8 @@ class SolveRecord:
     # the corridors
     corridor_kind: str | None = None        # the free-space decomposition used ("boxes", "iris", ...)
     regions: int | None = None              # its number of free regions
+    corridor_decomposition: str | None = None   # how it was built: "grid" (one exact grid), "tiled", "iris"
+    corridor_coverage: float | None = None  # the measured share of the reachable free space its regions cover
     # the NLP polish
     nlp_solves: int | None = None
     nlp_iterations: int | None = None
