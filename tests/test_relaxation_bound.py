@@ -37,9 +37,9 @@ def test_a_stall_on_the_compact_form_is_settled_by_the_full_one(monkeypatch):
     expected = relaxation_bound(problem, threshold)
     solve_it, solved = _relaxation_bound.solve_relaxation, []
 
-    def stalls_on_the_compact_form(mip):
+    def stalls_on_the_compact_form(mip, deadline=None):
         solved.append(mip.copy_index.size > 0)
-        return ("AlmostSolved", None) if not mip.copy_index.size else solve_it(mip)
+        return ("AlmostSolved", None) if not mip.copy_index.size else solve_it(mip, deadline)
 
     monkeypatch.setattr(_relaxation_bound, "solve_relaxation", stalls_on_the_compact_form)
     check = relaxation_bound(problem, threshold)

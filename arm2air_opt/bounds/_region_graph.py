@@ -32,6 +32,7 @@ it is still a bound.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,15 +84,26 @@ class RegionGraphChecks:
         self.problem = problem
         self._runs: dict[float, _Propagation] = {}
 
-    def check(self, threshold_m: float, *, sweeps: int = _SWEEPS) -> RegionGraphBound:
+    def check(self, threshold_m: float, *, sweeps: int = _SWEEPS, deadline: float | None = None) -> RegionGraphBound:
+        """``deadline`` (a ``time.perf_counter()`` instant): the propagation stops there, between
+        two relay steps, certifying nothing it has not yet; a later check goes on from there."""
         threshold_m = _checked_threshold(threshold_m)
         if isinstance(sweeps, bool) or not isinstance(sweeps, (int, np.integer)) or sweeps < 1:
             raise InputError("sweeps", sweeps, "must be a positive integer")
         run = self._runs.get(threshold_m)
         if run is None:
             run = self._runs[threshold_m] = _Propagation(self.problem, threshold_m)
-        run.run(int(sweeps))
+        run.run(int(sweeps), deadline)
         return RegionGraphBound(threshold_m, run.emptied is not None, run.emptied, run.sweeps, run.settled)
+
+
+class _OutOfTime(Exception):
+    """A propagation step found its deadline passed."""
+
+
+def _check(deadline: float | None) -> None:
+    if deadline is not None and time.perf_counter() > deadline:
+        raise _OutOfTime
 
 
 def _near_part(lo, hi, near_lo, near_hi, radius):
@@ -152,12 +164,16 @@ class _Propagation:
         lo, hi, ok_t = _near_part(lo, hi, t[None], t[None], from_target)
         return lo, hi, ok & ok_t
 
-    def run(self, sweeps: int) -> None:
+    def run(self, sweeps: int, deadline: float | None = None) -> None:
         """Sweep until ``sweeps`` sweeps are done in all, a hop is left without a region
-        (``emptied``) or the boxes settle (``settled``)."""
+        (``emptied``), the boxes settle (``settled``) or the deadline passes (a sweep cut short
+        leaves valid boxes, is not counted and settles nothing)."""
         H = len(self.regions)
         while self.emptied is None and not self.settled and self.sweeps < sweeps:
-            self.emptied = self._sweep(H)
+            try:
+                self.emptied = self._sweep(H, deadline)
+            except _OutOfTime:
+                return
             self.sweeps += 1
             # A sweep that left the boxes as they were has reached the fixed point, where no
             # later sweep can empty a hop; one that shrank them by a millimetre in all is
@@ -165,15 +181,17 @@ class _Propagation:
             before, self._last_extent = self._last_extent, self._extent()
             self.settled = self.emptied is not None or before - self._last_extent <= _SETTLED_M
 
-    def _sweep(self, H: int) -> int | None:
+    def _sweep(self, H: int, deadline: float | None = None) -> int | None:
         """One sweep from the gateway to the target and back: the first hop left without a
-        region, or None."""
+        region, or None; raises ``_OutOfTime`` between relay steps once past ``deadline``."""
         self._along(0, forward=True)
         for h in range(H - 1):
+            _check(deadline)
             if (emptied := self._relay(h, forward=True)) is not None:
                 return emptied
         self._along(H - 1, forward=False)
         for h in range(H - 2, -1, -1):
+            _check(deadline)
             if (emptied := self._relay(h, forward=False)) is not None:
                 return emptied
         return None

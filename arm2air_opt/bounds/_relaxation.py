@@ -20,6 +20,7 @@ done: here the relaxation certifies, it does not search.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from numbers import Real
 
@@ -35,6 +36,10 @@ __all__ = ["RelaxationBound", "reach_pruned", "relaxation_bound", "solve_relaxat
 # The relaxation's least D must exceed T by this share to count: an interior-point optimum is
 # accurate to about 1e-8 of the objective, so this keeps a near-tie from certifying.
 _MARGIN = 1e-6
+# Under a deadline, a pruned model of more (hop, region) pairs is not relaxed: Clarabel's first
+# factorisation alone outlasts its time limit there (1,401 pairs: 1.9 s, 2,878: 5.4 s, 7,607: 27 s
+# on a 252-building downtown), so the certificate would cost the solve its topology search.
+_MAX_PAIRS = 2_000
 
 
 @dataclass(frozen=True)
@@ -69,20 +74,26 @@ def reach_pruned(problem: CorridorProblem, threshold_m: float) -> CorridorProble
     return problem.with_allowed(keep, f"{problem.restriction}; reach at {threshold_m:.6g} m")
 
 
-def relaxation_bound(problem: CorridorProblem, threshold_m: float) -> RelaxationBound:
+def relaxation_bound(problem: CorridorProblem, threshold_m: float, deadline: float | None = None) -> RelaxationBound:
     """Whether the corridor model's optimum is provably above ``threshold_m`` (see the module
-    docstring); a few tens of milliseconds."""
+    docstring); a few tens of milliseconds on small maps, seconds on models of thousands of
+    pairs. ``deadline`` (a ``time.perf_counter()`` instant): the cone program stops there and
+    certifies nothing (reason ``"solver: out of time"``); a pruned model of more than
+    ``_MAX_PAIRS`` pairs is then not relaxed at all (reason ``"skipped: ..."``)."""
     threshold_m = _checked_threshold(threshold_m)
     pruned = reach_pruned(problem, threshold_m)
     if pruned.empty_hops():
         return RelaxationBound(threshold_m, True, "reach")
+    pairs = int(pruned.allowed.sum())
+    if deadline is not None and pairs > _MAX_PAIRS:
+        return RelaxationBound(threshold_m, False, f"skipped: {pairs} pairs, more than {_MAX_PAIRS} under a deadline")
     mip = to_conic_mip(pruned, "hull", compact=True)
-    status, z = solve_relaxation(mip)
-    if status not in ("solved", "infeasible"):
+    status, z = solve_relaxation(mip, deadline)
+    if status not in ("solved", "infeasible", "out of time"):
         # Should Clarabel stall short of its tolerances on the compact form, the full one (a
         # copy per pair: the same relaxation, conditioned otherwise) is solved instead.
         mip = to_conic_mip(pruned, "hull")
-        status, z = solve_relaxation(mip)
+        status, z = solve_relaxation(mip, deadline)
     if status == "infeasible":
         return RelaxationBound(threshold_m, True, "relaxation")
     if status != "solved":
@@ -93,10 +104,14 @@ def relaxation_bound(problem: CorridorProblem, threshold_m: float) -> Relaxation
     return RelaxationBound(threshold_m, False, "relaxation below the threshold", relaxed)
 
 
-def solve_relaxation(mip: ConicMIP) -> tuple[str, np.ndarray | None]:
+def solve_relaxation(mip: ConicMIP, deadline: float | None = None) -> tuple[str, np.ndarray | None]:
     """The continuous relaxation of ``mip`` (integrality dropped) by Clarabel: ("solved", z),
-    ("infeasible", None) on a certificate of infeasibility, or (Clarabel's status, None)."""
+    ("infeasible", None) on a certificate of infeasibility, ("out of time", None) when the
+    ``deadline`` (a ``time.perf_counter()`` instant) passed first, or (Clarabel's status, None)."""
     import clarabel
+
+    if deadline is not None and time.perf_counter() >= deadline:
+        return "out of time", None
 
     n = mip.n_vars
     eq = mip.row_lo == mip.row_hi
@@ -136,6 +151,8 @@ def solve_relaxation(mip: ConicMIP) -> tuple[str, np.ndarray | None]:
     # Ten times the default regularisation: at the default, Clarabel sometimes stalled short of
     # its tolerances on the compact form.
     settings.static_regularization_constant = 1e-7
+    if deadline is not None:
+        settings.time_limit = max(deadline - time.perf_counter(), 1e-3)
     try:
         sol = clarabel.DefaultSolver(sp.csc_matrix((n, n)), np.asarray(mip.c, dtype=float), A, b, cones,
                                      settings).solve()
@@ -146,4 +163,6 @@ def solve_relaxation(mip: ConicMIP) -> tuple[str, np.ndarray | None]:
         return "solved", np.asarray(sol.x)
     if status == "PrimalInfeasible":
         return "infeasible", None
+    if status == "MaxTime":
+        return "out of time", None
     return status, None

@@ -34,6 +34,7 @@ reported feasible.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import replace
 
@@ -125,14 +126,16 @@ def arm2air(ctx: SolveContext) -> Result:
             return detour_bound(ctx.scenario, reference_m)
 
     def relaxation(threshold_m: float) -> RelaxationBound:
+        # a certificate may spend half the time left: the topology search it might spare needs the rest
         with ctx.timed("relaxation_bound"):
-            return relaxation_bound(ctx.problem, threshold_m)
+            return relaxation_bound(ctx.problem, threshold_m, time.perf_counter() + 0.5 * max(ctx.left(), 0.0))
 
     graph_checks = RegionGraphChecks(ctx.problem)
 
     def region_graph(threshold_m: float, sweeps: int) -> RegionGraphBound:
         with ctx.timed("region_graph_bound"):
-            return graph_checks.check(threshold_m, sweeps=sweeps)
+            return graph_checks.check(threshold_m, sweeps=sweeps,
+                                      deadline=time.perf_counter() + 0.5 * max(ctx.left(), 0.0))
 
     gate = QualityGate(ctx.scenario, proposals.longest_hop_estimate_m, opts.quality_slack, opts.learned_slack,
                        detour if opts.detour_bound else None, relaxation if opts.relaxation_bound else None,
