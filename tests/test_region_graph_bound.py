@@ -174,3 +174,15 @@ def test_the_gate_checks_quickly_then_deeply_and_never_again_what_it_knows():
     assert gate.certified_share(_cand(11.05)) < 0.99
     gate.firm_up(_cand(11.05), 0.99)
     assert len(calls) == 4 and calls[-1][1] == 2 and 11.05 > calls[-1][0] > threshold
+
+
+def test_a_passed_deadline_stops_the_propagation_and_a_later_check_goes_on(wall_problems):
+    import time
+
+    problem = wall_problems["boxes"]
+    fresh = region_graph_bound(problem, 0.5 * problem.region_hi.max())
+    checks = RegionGraphChecks(problem)
+    late = checks.check(fresh.threshold_m, deadline=time.perf_counter() - 1.0)
+    assert late.sweeps == 0 and not late.settled and (not late.certified or late.emptied_hop is not None)
+    again = checks.check(fresh.threshold_m)
+    assert (again.certified, again.emptied_hop, again.sweeps) == (fresh.certified, fresh.emptied_hop, fresh.sweeps)

@@ -164,3 +164,20 @@ def test_the_record_keeps_the_pass_that_stopped_the_search():
     assert solver.gate.passed_by == "relaxation bound (certified for the corridor model)"
     assert solver.bounds.certified_capacity_share < 1 - gate.slack
     assert solver.bounds.relaxation_m == calls[0]
+
+
+def test_under_a_passed_deadline_the_relaxation_certifies_nothing_and_big_models_are_skipped(monkeypatch):
+    import time
+
+    from arm2air_opt.bounds import _relaxation as _relaxation_bound
+
+    scn = wall_scenario()
+    problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
+    threshold = 0.999 * straight_line_bound(scn)
+    assert relaxation_bound(problem, threshold).certified
+    late = relaxation_bound(problem, threshold, time.perf_counter() - 1.0)
+    assert not late.certified and late.reason == "solver: out of time"
+    monkeypatch.setattr(_relaxation_bound, "_MAX_PAIRS", 1)
+    skipped = relaxation_bound(problem, threshold, time.perf_counter() + 60.0)
+    assert not skipped.certified and skipped.reason.startswith("skipped")
+    assert relaxation_bound(problem, threshold).certified          # no deadline: no cap
