@@ -11,9 +11,9 @@ its stages (``timings_s``, those of 50 ms or more), status (and the stage the ti
 the bottleneck capacity, the longest hop over the straight-line bound, and the process's peak
 resident memory so far (``ru_maxrss``: cities run smallest first, so a rise is the city's own).
 
-Runtime: ``--quick`` (one seed, 30 to 252 buildings, 7 and 15 relays) about 1.5 min; the default
-(two seeds of every setting) about 6 min on a quiet machine, most of it the cities of 250 and
-500 buildings reaching their time limit.
+Runtime (2 shared cores): ``--quick`` (one seed, 30 to 252 buildings, 7 and 15 relays) 40 s;
+the default (two seeds of every setting) 4 min, most of it the cities of 170 to 500 buildings
+reaching their 30 s time limit.
 """
 
 from __future__ import annotations
