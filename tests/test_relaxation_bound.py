@@ -37,9 +37,9 @@ def test_a_stall_on_the_compact_form_is_settled_by_the_full_one(monkeypatch):
     expected = relaxation_bound(problem, threshold)
     solve_it, solved = _relaxation_bound.solve_relaxation, []
 
-    def stalls_on_the_compact_form(mip):
+    def stalls_on_the_compact_form(mip, deadline=None):
         solved.append(mip.copy_index.size > 0)
-        return ("AlmostSolved", None) if not mip.copy_index.size else solve_it(mip)
+        return ("AlmostSolved", None) if not mip.copy_index.size else solve_it(mip, deadline)
 
     monkeypatch.setattr(_relaxation_bound, "solve_relaxation", stalls_on_the_compact_form)
     check = relaxation_bound(problem, threshold)
@@ -164,3 +164,20 @@ def test_the_record_keeps_the_pass_that_stopped_the_search():
     assert solver.gate.passed_by == "relaxation bound (certified for the corridor model)"
     assert solver.bounds.certified_capacity_share < 1 - gate.slack
     assert solver.bounds.relaxation_m == calls[0]
+
+
+def test_under_a_passed_deadline_the_relaxation_certifies_nothing_and_big_models_are_skipped(monkeypatch):
+    import time
+
+    from arm2air_opt.bounds import _relaxation as _relaxation_bound
+
+    scn = wall_scenario()
+    problem = build_corridor_problem(scn, ao.free_space_corridors(scn))
+    threshold = 0.999 * straight_line_bound(scn)
+    assert relaxation_bound(problem, threshold).certified
+    late = relaxation_bound(problem, threshold, time.perf_counter() - 1.0)
+    assert not late.certified and late.reason == "solver: out of time"
+    monkeypatch.setattr(_relaxation_bound, "_MAX_PAIRS", 1)
+    skipped = relaxation_bound(problem, threshold, time.perf_counter() + 60.0)
+    assert not skipped.certified and skipped.reason.startswith("skipped")
+    assert relaxation_bound(problem, threshold).certified          # no deadline: no cap
