@@ -151,3 +151,32 @@ def test_an_edge_row_keeps_the_hop_clear_of_the_box_whatever_the_turn():
     clear[blocked] = False
     assert kept.sum() > 100 and (~kept).sum() > 100
     assert clear[kept].all()
+
+
+def test_a_hop_over_a_face_is_held_there_however_it_slides():
+    """A hop that runs over the wall's face past the face's edge gets a row at its end and an
+    edge row where it crosses the face's edge (not a row at a fixed parameter, which slips as
+    the hop slides along the face): every hop moved within half a metre at both ends that keeps
+    both rows keeps line of sight, and the rows bind on some of them."""
+    scn = wall_scenario(relays=1)
+    pad = scn.clearance_m + 1e-3
+    y = 60.0 + pad + 0.01
+    p0, q0 = np.array([33.0, y, 4.0]), np.array([45.0, y + 0.002, 4.2])
+    chain = np.stack([scn.gateway, p0, q0])
+    regions = hop_regions(scn, chain, margin_m=2.0, max_planes=6, max_pivots=4, pivot_within_m=1.35)
+    h = 1
+    edges = np.flatnonzero(np.any(regions.edge_d[h] != 0, axis=1))
+    lines = np.flatnonzero(np.any(regions.pivot_a[h] != 0, axis=1))
+    assert len(edges) == 1 and len(lines) == 1
+    assert np.allclose(regions.pivot_a[h, lines[0]], [0.0, -1.0, 0.0]) and regions.pivot_s[h, lines[0]] == 1.0
+    c, d = regions.edge_c[h, edges[0]], regions.edge_d[h, edges[0]]
+    a, e = regions.pivot_a[h, lines[0]], regions.pivot_e[h, lines[0]]
+    rng = np.random.default_rng(11)
+    p = p0 + rng.uniform(-0.5, 0.5, (4000, 3))
+    q = q0 + rng.uniform(-0.5, 0.5, (4000, 3))
+    kept = (np.einsum("td,td->t", np.cross(q - p, c - p), np.broadcast_to(d, p.shape)) >= 0) & (q @ a <= e)
+    blocked, _ = ao.segments_blocked(p, q, scn.obstacles, ao.LOS_TOL_M - scn.clearance_m)
+    clear = np.ones(len(p), dtype=bool)
+    clear[blocked] = False
+    assert kept.sum() > 100 and (~kept).sum() > 100
+    assert clear[kept].all()
