@@ -101,6 +101,10 @@ _IPOPT_STATUS = {
 # IPOPT's iteration cap: polishes that converge take far fewer, and past it a polish only spends
 # the budget (docs/decisions.md); the last iterate of a capped run is verified like any other.
 _MAX_ITER = 150
+# A tracking step's (speed-limited) polish: its converged solves took at most 34 iterations (528
+# of them on 6 tracks of 50 steps), while one the speed limit leaves no chain ran to the cap
+# (0.1-0.18 s a solve, past the step's limit), so its cap is lower.
+_MAX_ITER_SPEED_LIMITED = 60
 
 
 class RefinementNLP:
@@ -330,7 +334,8 @@ _BUILD_LOCK = threading.Lock()          # CasADi's code generation and plugin lo
 
 def _build(key: tuple[int, int, int, bool]) -> RefinementNLP:
     with _BUILD_LOCK:
-        return RefinementNLP(key[0], key[1], key[2], speed_limit=key[3])
+        return RefinementNLP(key[0], key[1], key[2], speed_limit=key[3],
+                             max_iter=_MAX_ITER_SPEED_LIMITED if key[3] else _MAX_ITER)
 
 
 def refinement_nlp(n_relays: int, n_faces: int) -> RefinementNLP:

@@ -40,7 +40,10 @@ _GOAL_EVERY_MAX = 8      # doubled up to this after a goal not worth migrating t
 _GOAL_GAIN = 0.03        # a goal this much above the light path's bottleneck is worth migrating to
 _MIGRATE_DIP = 0.1       # a migration step may lose this share of the light path's bottleneck
 _AT_RISK = 0.5           # ... and any share once the light path is below this share of the goal's
-_GOAL_SHARE = 0.5        # of a step's time limit, at most, for the goal's plain solve
+_GOAL_SHARE = 0.5        # of a step's time limit, at most, for the goal's plain solve,
+_GOAL_AGE_FAILING = 2    # steps between two goal solves while the light path fails
+_GOAL_RESERVE = 0.3      # and it leaves this share of the limit to the step (a solve overruns its limit a little)
+_GOAL_LEAST_S = 0.02     # a goal solve with less time than this is not started
 _FREE_HOP_ROUNDS = 2     # a step's free-hop rounds at most (solve's 8 would cost more than the step has)
 
 
@@ -181,8 +184,9 @@ def light_step(ctx: SolveContext, duals: tuple | None = None):
 
 class _Goal:
     """The chain the light path migrates toward: a plain solve of a recent step (no speed limit),
-    refreshed whenever the light path fails and every ``every`` steps: ``_GOAL_EVERY``, doubled
-    (up to ``_GOAL_EVERY_MAX``) after each refresh that finds no goal worth migrating to."""
+    refreshed every ``every`` steps: ``_GOAL_EVERY``, doubled (up to ``_GOAL_EVERY_MAX``) after
+    each refresh that finds no goal worth migrating to, and every ``_GOAL_AGE_FAILING`` steps
+    while the light path fails."""
 
     def __init__(self) -> None:
         self.relays: np.ndarray | None = None
@@ -191,14 +195,18 @@ class _Goal:
         self.every = _GOAL_EVERY
 
     def due(self, light) -> bool:
-        return self.relays is None or self.age >= self.every or not light.feasible
+        # where the light path fails, a goal of the step before serves (the target moved a step):
+        # a solve every step there would take the time the step needs to reach it
+        return self.relays is None or self.age >= (_GOAL_AGE_FAILING if not light.feasible else self.every)
 
     def worth(self, c_light: float) -> bool:
         """Whether the goal's bottleneck is ``_GOAL_GAIN`` above ``c_light`` (bit/s)."""
         return self.relays is not None and self.c_bot_bps > (1 + _GOAL_GAIN) * c_light
 
     def refresh(self, ctx: SolveContext, inputs: TrackInputs, c_light: float) -> None:
-        limit = min(_GOAL_SHARE * inputs.time_limit, max(ctx.left(), 1e-3))
+        limit = min(_GOAL_SHARE * inputs.time_limit, ctx.left() - _GOAL_RESERVE * inputs.time_limit)
+        if limit < _GOAL_LEAST_S:
+            return                  # still due: the next step refreshes it
         with ctx.timed("goal"):
             res = solve(ctx.scenario, time_limit=limit, options=ctx.options, corridors=inputs.corridors,
                         rng=inputs.rng)
