@@ -19,7 +19,8 @@ the median allows), steps connected (verified, within the speed limit), the bott
 against the cold per-step solve (its median ratio, and the share of steps within 3 % of it
 among those where the cold chain lies within v_max dt of the previous tracked chain), top relay
 speed, total relay travel; paired two-sided Wilcoxon tests of arm2air against IMPC-MD over the
-tracks (steps connected, median bottleneck) and over the steps (bottleneck). What the reuse
+tracks (steps connected, median bottleneck) and over the steps (bottleneck); all of it again
+for the fresh maps' tracks alone (the maps no split holds, as benchmarks measure). What the reuse
 across steps saves: the corridors built once per track against a build per step, and the
 speed-limited NLP built once per process against a build per step.
 
@@ -91,6 +92,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = run_tasks(tasks, args.out, **runner_options(args))
     by = {(r["map"], r["method"]): r["out"] for r in rows if r["out"]}
     flat, text = compare(by, list(tracks), args.dt, args.v_max)
+    fresh = [n for n in tracks if n.startswith("fresh/")]
+    if fresh and len(fresh) < len(tracks):
+        # the issue's targets are measured on maps outside every split: their figures apart
+        text += "\n\n" + compare(by, fresh, args.dt, args.v_max)[1].replace(
+            "## Tracking study:", "## Fresh maps only (outside every split):", 1)
     write_csv(args.out / "results.csv", flat, FIELDS)
     print()
     print(text)
