@@ -73,6 +73,8 @@ _STRETCH_SHARE = 1e-3
 _NORMAL_INSET_M = 1.5 * SOLVER_PAD_M
 # cos of the smallest angle between a hop and a box edge for an edge row (nearer parallel: a face's contact)
 _EDGE_PARALLEL = 0.98
+# a face's run crossing an edge gets an edge row there where the hop's length across the edge is this share at least
+_ACROSS_LEAST = 0.02
 # sin of the smallest angle between the direction from an edge to the hop and either face at the edge
 _EDGE_CONE = 0.03
 
@@ -275,7 +277,8 @@ def _over_face(p, q, toward, lo, hi):
     face's plane at both, the hop is beyond it all the way over the face (its distance to the
     plane is linear in s). Where an end is the hop's crossing of an edge of the face (not an end
     of the hop), a row at that s would not hold as the hop slides along the face; an edge row at
-    that edge does (``ends_edge`` (T, 2), the rows' points and signed directions (T, 2, 3))."""
+    that edge does (``ends_edge`` (T, 2), the rows' points and signed directions (T, 2, 3)),
+    unless the hop's length across that edge is under ``_ACROSS_LEAST`` of its length."""
     out = _outside(toward)
     face = out.sum(axis=1) == 1
     u = q - p
@@ -300,7 +303,7 @@ def _over_face(p, q, toward, lo, hi):
     centre = (lo + hi) / 2.0
     side = np.sign(np.einsum("ted,ted->te", np.cross(u[:, None], (centre - p)[:, None]), d))
     across = np.linalg.norm(np.cross(u[:, None], d), axis=2)
-    ends_edge = at_edge & (side != 0) & (across > (1.0 - _EDGE_PARALLEL) * np.linalg.norm(u, axis=1)[:, None])
+    ends_edge = at_edge & (side != 0) & (across > _ACROSS_LEAST * np.linalg.norm(u, axis=1)[:, None])
     d = d * (side / np.maximum(across, 1e-300))[..., None]
     return face & (ends[:, 1] > ends[:, 0]), ends[:, 0], ends[:, 1], ends_edge, corners, d
 
@@ -311,9 +314,9 @@ class HopRegions:
     pivot rows ``(1 - s) a . x_h + s a . x_{h+1} <= e`` per hop (``pivot_a`` (H, K, 3),
     ``pivot_e``, ``pivot_s`` (H, K); unused rows ``0 <= 1``); edge rows
     ``((x_{h+1} - x_h) x (c - x_h)) . d >= 0`` per hop (``edge_c``, ``edge_d`` (H, K, 3); unused
-    rows zero); bounds on the relays from the
-    trust boxes (``relay_lo``, ``relay_hi`` (N, 3), infinite where none applies); the hops that
-    kept their corridor region (``fallback``, empty when none); planes and pivot rows per hop."""
+    rows zero); bounds on the relays from the trust boxes (``relay_lo``, ``relay_hi`` (N, 3),
+    infinite where none applies); the hops that kept their corridor region (``fallback``, empty
+    when none); planes, and pivot and edge rows, per hop."""
 
     A: np.ndarray
     b: np.ndarray
