@@ -247,9 +247,10 @@ class SolveContext:
                   assignment: np.ndarray | None = None, pivots=None, relay_box=None, duals=None) -> Candidate:
         """The refinement NLP from ``start`` (N, 3) with each hop h held in ``A[h] x <= b[h]``
         ((N+1, F, 3), (N+1, F): any free convex regions) and, where given, ``pivots`` (the NLP's
-        pivot rows, (a, e, s)), ``relay_box`` (lo, hi) (N, 3) bounds on the relays and ``duals``
-        (an earlier solve's multipliers, used where the NLP has their shape); ``assignment`` is
-        only recorded. Under ``speed_limit`` every relay stays within its radius."""
+        pivot and edge rows, (a, e, s[, c, d])), ``relay_box`` (lo, hi) (N, 3) bounds on the
+        relays and ``duals`` (an earlier solve's ``NLPSolution.duals``, taken as
+        ``RefinementNLP.adopted_duals`` says); ``assignment`` is only recorded. Under
+        ``speed_limit`` every relay stays within its radius."""
         start = np.asarray(start, dtype=float)
         prior = start if prior is None else prior
         self.out_of_time("the NLP polish")     # IPOPT is then refused at once; the Result says timeout
@@ -257,8 +258,7 @@ class SolveContext:
         limit = self.speed_limit
         with self.timed("nlp"), borrow_refinement_nlp(self.scenario.relays, A.shape[1], n_pivots,
                                                       speed_limit=limit is not None) as nlp:
-            if duals is not None and (duals[1] is None or len(duals[1]) != nlp.n_g):
-                duals = None
+            duals = nlp.adopted_duals(duals)
             sol = nlp.solve(self.scenario, start, prior, A, b, self.options.weights, time_limit=self.left(),
                             pivots=pivots, relay_box=relay_box, duals=duals,
                             speed=None if limit is None else limit.nlp_data)

@@ -100,7 +100,9 @@ def free_hop_refinement(ctx: SolveContext, best: Candidate | None) -> Candidate 
     # ``_HALVINGS`` cuts, until a round verifies (then they may pivot again, at the shorter step).
     planes_only = np.zeros(n + 1, dtype=bool)
     halvings = np.zeros(n + 1, dtype=np.int64)
-    duals = None
+    # the first round starts from the multipliers of the polish that gave ``best`` (those of its
+    # rows that mean the same here), each later one from the round before
+    duals = None if best.nlp is None else best.nlp.duals
     for _ in range(opts.free_hop_rounds):
         if ctx.out_of_time("free-hop refinement"):
             break
@@ -119,7 +121,7 @@ def free_hop_refinement(ctx: SolveContext, best: Candidate | None) -> Candidate 
         if found.nlp is not None and found.nlp.success:
             # this round's multipliers start the next round's NLP (where its shape matches), a
             # round that cut a corner too: its problem differs from the next one by a step
-            duals = (found.nlp.lam_x, found.nlp.lam_g)
+            duals = found.nlp.duals
         cut = ~found.metrics.hop_los & pivoting
         if not found.feasible and cut.any():
             # A pivot cut a corner: shorter steps for the relays at the hops it cut (after
