@@ -180,3 +180,23 @@ def test_a_hop_over_a_face_is_held_there_however_it_slides():
     clear[blocked] = False
     assert kept.sum() > 100 and (~kept).sum() > 100
     assert clear[kept].all()
+
+
+def test_multipliers_carry_over_only_where_the_rows_mean_the_same():
+    """A corridor polish's multipliers start a free-hop round's NLP (another build): the bound
+    multipliers and the bottleneck, range and separation rows carry over, the region, pivot and
+    edge rows start at zero; a build of another relay count takes none."""
+    from arm2air_opt.refine._nlp import RefinementNLP
+
+    plain, hops, other = RefinementNLP(3, 6, 0), RefinementNLP(3, 6, 4), RefinementNLP(4, 6, 4)
+    rng = np.random.default_rng(0)
+    lam_x, lam_g = rng.random(plain.n_w), rng.random(plain.n_g)
+    same = hops.adopted_duals((lam_x, lam_g, plain.blocks))
+    assert same is not None and len(same[1]) == hops.n_g and np.array_equal(same[0], lam_x)
+    for name, rows in hops.blocks.items():
+        if name in ("bottleneck", "range", "separation"):
+            assert np.array_equal(same[1][rows], lam_g[plain.blocks[name]])
+        else:
+            assert not same[1][rows].any()
+    assert plain.adopted_duals((lam_x, lam_g, plain.blocks))[1] is lam_g
+    assert other.adopted_duals((lam_x, lam_g, plain.blocks)) is None

@@ -261,13 +261,20 @@ def _edge_rows(p, q, nearest, toward, lo, hi):
     along = np.abs(u[np.arange(len(u)), axis]) / np.maximum(np.linalg.norm(u, axis=1), 1e-300)
     edge = (out.sum(axis=1) == 2) & (along < _EDGE_PARALLEL)
     corner = np.where(out, np.where(toward > 0, hi, lo), nearest)
+    d, _ = _edge_direction(p, u, axis, lo, hi)
+    return edge & np.any(d != 0, axis=1), corner, d
+
+
+def _edge_direction(p, u, axis, lo, hi):
+    """For hops p + s u (T, 3) and box edges along ``axis`` (T,) of boxes [lo, hi]: the edge row's
+    direction (T, 3), the axis signed toward the box's side of the hop's line and divided by the
+    hop's length across the edge (so that the row reads as the line's distance from the edge, in
+    metres; zero where the box's centre lies on the line), and that length (T,)."""
     d = np.zeros_like(u)
     d[np.arange(len(u)), axis] = 1.0
-    centre = (lo + hi) / 2.0
-    side = np.sign(np.einsum("td,td->t", np.cross(u, centre - p), d))      # the box's side of the line
-    # over the hop's length across the edge: the row is then the line's distance from the edge, in metres
+    side = np.sign(np.einsum("td,td->t", np.cross(u, (lo + hi) / 2.0 - p), d))
     across = np.linalg.norm(np.cross(u, d), axis=1)
-    return edge & (side != 0), corner, d * (side / np.maximum(across, 1e-300))[:, None]
+    return d * (side / np.maximum(across, 1e-300))[:, None], across
 
 
 def _over_face(p, q, toward, lo, hi):
@@ -298,13 +305,8 @@ def _over_face(p, q, toward, lo, hi):
     corners = p[:, None] + ends[..., None] * u[:, None]                         # (T, 2, 3)
     corners[rows, :, normal_axis] = plane[:, None]
     axis = np.where(at_edge, 3 - normal_axis[:, None] - crossed, 0)            # the edge's direction
-    d = np.zeros((len(p), 2, 3))
-    d[rows[:, None], [0, 1], axis] = 1.0
-    centre = (lo + hi) / 2.0
-    side = np.sign(np.einsum("ted,ted->te", np.cross(u[:, None], (centre - p)[:, None]), d))
-    across = np.linalg.norm(np.cross(u[:, None], d), axis=2)
-    ends_edge = at_edge & (side != 0) & (across > _ACROSS_LEAST * np.linalg.norm(u, axis=1)[:, None])
-    d = d * (side / np.maximum(across, 1e-300))[..., None]
+    d, across = (np.stack(x, axis=1) for x in zip(*(_edge_direction(p, u, axis[:, e], lo, hi) for e in (0, 1))))
+    ends_edge = at_edge & np.any(d != 0, axis=2) & (across > _ACROSS_LEAST * np.linalg.norm(u, axis=1)[:, None])
     return face & (ends[:, 1] > ends[:, 0]), ends[:, 0], ends[:, 1], ends_edge, corners, d
 
 

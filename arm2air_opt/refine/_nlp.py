@@ -81,6 +81,7 @@ class NLPSolution:
     lam_x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
     stats: dict = field(default_factory=dict)
+    blocks: dict = field(default_factory=dict)     # the build's constraint blocks: name -> slice of lam_g
 
     @property
     def success(self) -> bool:
@@ -89,7 +90,7 @@ class NLPSolution:
     @property
     def duals(self) -> tuple | None:
         """(lam_x, lam_g, the constraint blocks of the build that gave them), for a warm start."""
-        return None if self.lam_g is None else (self.lam_x, self.lam_g, self.stats.get("blocks", {}))
+        return None if self.lam_g is None else (self.lam_x, self.lam_g, self.blocks)
 
 
 # IPOPT return status -> Status; a local optimum is "optimal for the NLP" only.
@@ -275,20 +276,22 @@ class RefinementNLP:
         return np.concatenate([lo.ravel(), [c_min]]), np.concatenate([hi.ravel(), [np.inf]])
 
     def adopted_duals(self, duals: tuple | None) -> tuple[np.ndarray, np.ndarray] | None:
-        """``duals`` (lam_x, lam_g[, blocks]) in this build's shape: as they are where they have
-        it; from another build of the same N (``NLPSolution.duals``), the bound multipliers and
-        those of the rows that mean the same in both (bottleneck, range, separation), the rest
-        zero (its region, pivot and edge rows hold other planes); else None. A free-hop round
-        started so from the corridor polish took 423 iterations over 20 maps' stages instead of 510."""
+        """``duals`` (lam_x, lam_g[, blocks]) in this build's shape: as they are from a build of
+        this layout (the same blocks; without blocks, the same length); from another build of
+        the same N (``NLPSolution.duals``), the bound multipliers and those of the rows that mean
+        the same in both (bottleneck, range, separation), the rest zero (its region, pivot and
+        edge rows hold other planes); else None. A free-hop round started so from the corridor
+        polish took 423 iterations over 20 maps' stages instead of 510."""
         if duals is None or duals[1] is None or len(duals[0]) != self.n_w:
             return None
-        if len(duals[1]) == self.n_g:
+        blocks = duals[2] if len(duals) > 2 else None
+        if blocks == self.blocks or (blocks is None and len(duals[1]) == self.n_g):
             return duals[0], duals[1]
-        if len(duals) < 3:
+        if blocks is None:
             return None
         lam_g = np.zeros(self.n_g)
         for name in ("bottleneck", "range", "separation"):
-            here, there = self.blocks[name], duals[2].get(name)
+            here, there = self.blocks[name], blocks.get(name)
             if there is None or there.stop - there.start != here.stop - here.start:
                 return None
             lam_g[here] = duals[1][there]
@@ -338,7 +341,7 @@ class RefinementNLP:
             status=status, relays=w[:-1].reshape(self.n, 3), objective=float(out["f"]),
             iterations=int(stats.get("iter_count", 0)), time_s=time.perf_counter() - t0, return_status=code,
             lam_x=np.asarray(out["lam_x"]).ravel(), lam_g=np.asarray(out["lam_g"]).ravel(),
-            stats={"t_wall_solver_s": float(stats.get("t_wall_total", np.nan)), "blocks": self.blocks},
+            stats={"t_wall_solver_s": float(stats.get("t_wall_total", np.nan))}, blocks=self.blocks,
         )
 
 
