@@ -32,10 +32,12 @@ it is still a bound.
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csr_matrix
 
 from .._errors import InputError
 from ..model._corridor_model import CorridorProblem
@@ -83,6 +85,7 @@ class RegionGraphChecks:
     def __init__(self, problem: CorridorProblem):
         self.problem = problem
         self._runs: dict[float, _Propagation] = {}
+        self._neighbours = None         # the adjacency in CSR form, made at the first check
 
     def check(self, threshold_m: float, *, sweeps: int = _SWEEPS, deadline: float | None = None) -> RegionGraphBound:
         """``deadline`` (a ``time.perf_counter()`` instant): the propagation stops there, between
@@ -92,7 +95,16 @@ class RegionGraphChecks:
             raise InputError("sweeps", sweeps, "must be a positive integer")
         run = self._runs.get(threshold_m)
         if run is None:
-            run = self._runs[threshold_m] = _Propagation(self.problem, threshold_m)
+            above = [t for t in self._runs if t > threshold_m]
+            if above:
+                # Every chain with hops of at most T has hops of at most any T0 > T, so the boxes
+                # of T0 hold it: the propagation starts from them, cut to T's reach.
+                run = self._runs[min(above)].narrowed(threshold_m)
+            else:
+                if self._neighbours is None:
+                    self._neighbours = csr_matrix(self.problem.adjacent)
+                run = _Propagation(self.problem, threshold_m, self._neighbours)
+            self._runs[threshold_m] = run
         run.run(int(sweeps), deadline)
         return RegionGraphBound(threshold_m, run.emptied is not None, run.emptied, run.sweeps, run.settled)
 
@@ -120,24 +132,50 @@ def _near_part(lo, hi, near_lo, near_hi, radius):
     return out_lo, np.maximum(out_hi, out_lo), ok
 
 
-def _union_by(index, lo, hi, size):
-    """Per index in range(size), the bounding box of the rows with that index (empty: lo > hi)."""
+def _union_sorted(keys, lo, hi, size):
+    """Per index in range(size), the bounding box of the rows with that key (empty: lo > hi);
+    ``keys`` ascending, so that each key's rows are one run (``reduceat``: ``ufunc.at`` took
+    most of a check's time on a city of a thousand regions)."""
     out_lo = np.full((size, 3), np.inf)
     out_hi = np.full((size, 3), -np.inf)
-    np.minimum.at(out_lo, index, lo)
-    np.maximum.at(out_hi, index, hi)
+    if len(keys):
+        starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+        out_lo[keys[starts]] = np.minimum.reduceat(lo, starts, axis=0)
+        out_hi[keys[starts]] = np.maximum.reduceat(hi, starts, axis=0)
     return out_lo, out_hi
+
+
+def _subset(pairs, mask):
+    """The pairs (i, j, by_j) where ``mask``, still ordered by i and, through by_j, by j."""
+    i, j, by_j = pairs
+    renumbered = np.cumsum(mask) - 1
+    return i[mask], j[mask], renumbered[by_j[mask[by_j]]]
+
+
+def _overlapping_pairs(neighbours, regions_a, regions_b, n_regions):
+    """The pairs of overlapping regions (a of ``regions_a``, b of ``regions_b``) as local
+    indices (i, j), i ascending and j ascending within each i, and by_j, their order by j.
+    ``neighbours``: the adjacency in CSR form (a row's columns ascending)."""
+    position = np.full(n_regions, -1)
+    position[regions_b] = np.arange(len(regions_b))
+    first, count = neighbours.indptr[regions_a], np.diff(neighbours.indptr)[regions_a]
+    offsets = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count) + np.repeat(first, count)
+    i = np.repeat(np.arange(len(regions_a)), count)
+    j = position[neighbours.indices[offsets]]
+    i, j = i[j >= 0], j[j >= 0]
+    return i, j, np.argsort(j, kind="stable")
 
 
 class _Propagation:
     """The boxes of one threshold. Hop h keeps its allowed regions ``regions[h]`` and, per region,
-    a start box and an end box; a region whose boxes are empty is dropped."""
+    a start box and an end box; a region whose boxes are empty is dropped. ``pairs[h]``: the
+    overlapping pairs of hop h's and hop h + 1's regions whose boxes may still meet (the boxes
+    only shrink, so a pair that did not meet never does), as local indices."""
 
-    def __init__(self, problem: CorridorProblem, threshold_m: float):
+    def __init__(self, problem: CorridorProblem, threshold_m: float, neighbours):
         self.T = threshold_m * (1 + _TOL_SHARE) + _TOL_M
         T, H = self.T, problem.n_hops
         g, t = problem.gateway, problem.target
-        self.adjacent = problem.adjacent
         self.gateway, self.target = g, t
         self.regions, self.start, self.end = [], [], []
         for h in range(H):
@@ -153,10 +191,33 @@ class _Propagation:
             self.regions.append(regions[keep])
             self.start.append((start[0][keep], start[1][keep]))
             self.end.append((end[0][keep], end[1][keep]))
+        self.pairs = [_overlapping_pairs(neighbours, self.regions[h], self.regions[h + 1], problem.n_regions)
+                      for h in range(H - 1)]
         self.emptied = next((h for h in range(H) if len(self.regions[h]) == 0), None)
         self.settled = self.emptied is not None
         self.sweeps = 0
         self._last_extent = self._extent()
+
+    def narrowed(self, threshold_m: float) -> "_Propagation":
+        """A propagation of a threshold below this one's, from this one's boxes (they hold every
+        point its chains use) cut to its reach from the gateway and the target; this one is
+        left as it is (its arrays are replaced, never written in place)."""
+        run = copy.copy(self)
+        run.T = threshold_m * (1 + _TOL_SHARE) + _TOL_M
+        run.regions, run.start, run.end, run.pairs = list(self.regions), list(self.start), list(self.end), \
+            list(self.pairs)
+        H, g, t = len(run.regions), run.gateway, run.target
+        for h in range(H):
+            lo, hi, ok_start = self._within_reach(*run.start[h], g, h * run.T, t, (H - h) * run.T)
+            run.start[h] = (lo, hi)
+            lo, hi, ok_end = self._within_reach(*run.end[h], g, (h + 1) * run.T, t, (H - h - 1) * run.T)
+            run.end[h] = (lo, hi)
+            run._keep(h, ok_start & ok_end)
+        run.emptied = next((h for h in range(H) if len(run.regions[h]) == 0), None)
+        run.settled = run.emptied is not None
+        run.sweeps = 0
+        run._last_extent = run._extent()
+        return run
 
     @staticmethod
     def _within_reach(lo, hi, g, from_gateway, t, from_target):
@@ -216,14 +277,17 @@ class _Propagation:
         hop's other end (h + 1's end going forward, h's start going back) to within T of each
         meet. Returns the hop left empty, if any."""
         (e_lo, e_hi), (s_lo, s_hi) = self.end[h], self.start[h + 1]
-        i, j = np.nonzero(self.adjacent[np.ix_(self.regions[h], self.regions[h + 1])])
+        i, j, by_j = self.pairs[h]
         lo, hi = np.maximum(e_lo[i], s_lo[j]), np.minimum(e_hi[i], s_hi[j])
         meet = np.all(lo <= hi + _TOL_M, axis=1)
-        i, j, lo, hi = i[meet], j[meet], lo[meet], np.maximum(hi[meet], lo[meet])
+        if not meet.all():
+            self.pairs[h] = i, j, by_j = _subset(self.pairs[h], meet)
+            lo, hi = lo[meet], hi[meet]
         if len(i) == 0:
             return h if forward else h + 1
-        self.end[h] = _union_by(i, lo, hi, len(self.regions[h]))
-        self.start[h + 1] = _union_by(j, lo, hi, len(self.regions[h + 1]))
+        hi = np.maximum(hi, lo)
+        self.end[h] = _union_sorted(i, lo, hi, len(self.regions[h]))
+        self.start[h + 1] = _union_sorted(j[by_j], lo[by_j], hi[by_j], len(self.regions[h + 1]))
         # The far end within T of each meet, and within reach of its own end point (the
         # order of the cuts matters to a box: cutting again per pair keeps the bound tight),
         # then the union.
@@ -235,7 +299,8 @@ class _Propagation:
         f_lo, f_hi, ok = _near_part(side[0][index], side[1][index], lo, hi, self.T)
         f_lo, f_hi, ok_reach = _near_part(f_lo, f_hi, anchor[None], anchor[None], reach)
         ok &= ok_reach
-        cut = _union_by(index[ok], f_lo[ok], f_hi[ok], len(self.regions[far]))
+        rows = by_j[ok[by_j]] if forward else np.flatnonzero(ok)      # ordered by the far hop's region
+        cut = _union_sorted(index[rows], f_lo[rows], f_hi[rows], len(self.regions[far]))
         if forward:
             self.end[far] = cut
         else:
@@ -249,8 +314,16 @@ class _Propagation:
         return None
 
     def _keep(self, h: int, keep: np.ndarray) -> None:
+        """Drop hop h's regions where not ``keep``, and the pairs they were in."""
         if keep.all():
             return
         self.regions[h] = self.regions[h][keep]
         self.start[h] = (self.start[h][0][keep], self.start[h][1][keep])
         self.end[h] = (self.end[h][0][keep], self.end[h][1][keep])
+        renumbered = np.cumsum(keep) - 1
+        if h >= 1:              # hop h's regions are the j side of relay h - 1
+            i, j, by_j = _subset(self.pairs[h - 1], keep[self.pairs[h - 1][1]])
+            self.pairs[h - 1] = i, renumbered[j], by_j
+        if h < len(self.pairs):     # and the i side of relay h
+            i, j, by_j = _subset(self.pairs[h], keep[self.pairs[h][0]])
+            self.pairs[h] = renumbered[i], j, by_j

@@ -253,7 +253,12 @@ class SolveContext:
         ``speed_limit`` every relay stays within its radius."""
         start = np.asarray(start, dtype=float)
         prior = start if prior is None else prior
-        self.out_of_time("the NLP polish")     # IPOPT is then refused at once; the Result says timeout
+        if self.out_of_time("the NLP polish"):
+            # IPOPT would refuse at once; building its NLP first (seconds at 50 relays, once per
+            # size) would overrun the deadline. The start is verified as it is.
+            sol = NLPSolution(Status.FAILED, None, None, 0, 0.0, "TimeoutError: no time left for the NLP")
+            self.record.count_nlp(sol.iterations, sol.return_status)
+            return self.verify(label, start, prior, assignment, sol)
         n_pivots = 0 if pivots is None else pivots[1].shape[1]
         limit = self.speed_limit
         with self.timed("nlp"), borrow_refinement_nlp(self.scenario.relays, A.shape[1], n_pivots,
