@@ -59,6 +59,9 @@ from ._warmstart import Proposals
 __all__ = ["arm2air", "proposal_order"]
 
 _MIN_GAIN = 0.005          # a topology step that shortens the longest hop by less ends the search
+# Without a feasible chain the search widens this often (window + 1, rings doubled), then takes
+# the whole model.
+_MAX_WIDENINGS = 3
 # Overfly candidates fly this far below the corridor's ceiling (inside the free slabs over the
 # roofs just below it) and are displaced sideways in steps of this share of the span.
 _OVERFLY_BELOW_CEILING_M = 0.3
@@ -187,6 +190,7 @@ def arm2air(ctx: SolveContext) -> Result:
     # Not the relaxation again here: for a chain a little better than the one it missed for it
     # seldom passes, after a topology step that gains it may. It is solved here only where no
     # hypothesis gave a feasible chain to solve it for.
+    no_chain = False        # whether the search proved that the corridor model has no chain
     if not gate.passed_by(best, costly=not gate.relaxation_tried, deep=True) and not ctx.out_of_time("candidates"):
         ctx.record.topology_search = True
         # Near the best chain (else the warm start) and the caller's prior, if any. Not the
@@ -198,33 +202,7 @@ def arm2air(ctx: SolveContext) -> Result:
         # side of a block does not confine the search to that side.
         if (relays := route()) is not None:
             bases.append(ctx.chain(relays))
-        for window, rings in opts.topology_steps:
-            if ctx.out_of_time("topology search"):
-                break
-            allowed = np.zeros_like(ctx.problem.allowed)
-            for base in bases:
-                allowed |= ctx.problem.restrict_near(ctx.corridors, base, window, rings).allowed
-            sub = ctx.problem.with_allowed(allowed, f"near prior/best: window {window}, {rings} ring(s)")
-            options = dict(opts.topology_backend_options)
-            if best is not None and best.feasible and opts.topology_backend in CUTOFF_BACKENDS:
-                # Only a topology that would gain is of interest: where none exists the MILP
-                # says so from its bound, without searching for the best one.
-                # Its hops are then no longer than the cutoff, and that prunes regions too.
-                options["cutoff"] = (1 - _MIN_GAIN) * best.metrics.d_max_m
-                sub = reach_pruned(sub, options["cutoff"])
-            sol = ctx.mi(sub, opts.topology_backend, options=options, compact=opts.topology_compact)
-            if sol.relays is None:
-                continue
-            if (bound := screen.worth_polishing(sol.assignment, best)) is None:
-                break           # the neighbourhood's optimum is a topology already polished, or no better
-            label = f"topology search (window {window}, {rings} ring)"
-            found = ctx.polish(label, sol.relays if bound.relays is None else bound.relays,
-                               given if given is not None else sol.relays, sol.assignment)
-            gained = best is None or not best.feasible or (
-                found.feasible and found.metrics.d_max_m < (1 - _MIN_GAIN) * best.metrics.d_max_m)
-            best = better(best, found)
-            if gate.passed_by(best) or not gained:
-                break           # good enough, or the neighbourhood holds nothing better
+        best, no_chain = _topology_search(ctx, best, bases, screen, gate, given)
     if not ctx.record.topology_search:
         gate.firm_up(best, opts.adjust_below_share)
     if opts.free_hop_rounds:
@@ -238,7 +216,88 @@ def arm2air(ctx: SolveContext) -> Result:
         if best.feasible:       # the verifier's bounds the gate computed; no new work
             proven = certify(ctx.record, ctx.scenario, best.metrics.d_max_m, detour_m=gate.detour_m,
                              compute_detour=False)
+    if no_chain and (best is None or not best.feasible):
+        return ctx.result(best, fail_status=Status.INFEASIBLE,
+                          message=f"{opts.topology_backend} proves that no chain of the corridor model exists")
     return ctx.result(best, status_if_ok=Status.OPTIMAL if proven else Status.FEASIBLE)
+
+
+def _topology_steps(ctx: SolveContext):
+    """The topology search's restrictions, (window, rings) or None for the whole model: the
+    configured steps, then, only while no feasible chain is known (the caller stops asking
+    once one is), wider ones (window + 1, rings doubled) while they still leave regions out,
+    and last the whole corridor model."""
+    yield from ctx.options.topology_steps
+    window, rings = ctx.options.topology_steps[-1] if ctx.options.topology_steps else (1, 0)
+    for _ in range(_MAX_WIDENINGS):
+        window, rings = window + 1, max(2 * rings, 1)
+        yield window, rings
+    yield None
+
+
+def _topology_search(ctx: SolveContext, best: Candidate | None, bases: list, screen: "_Screen", gate: QualityGate,
+                     given: np.ndarray | None) -> tuple[Candidate | None, bool]:
+    """The corridor model restricted near ``bases`` (``_topology_steps``), for a longest hop at
+    least ``_MIN_GAIN`` shorter than the best chain's, each step's chain polished; while a step
+    gains and nothing passes the gate. Where no feasible chain is known yet, the search widens
+    step by step up to the whole model, with all the time left, so that the solve gives up only
+    once the model has no chain or the time is spent. Returns the best chain and whether the
+    whole model was proven to have no chain."""
+    opts = ctx.options
+    searched: set[bytes] = set()
+    for step in _topology_steps(ctx):
+        feasible = best is not None and best.feasible
+        configured = step in opts.topology_steps
+        if (feasible and not configured) or ctx.out_of_time("topology search"):
+            break
+        if step is None:
+            sub = ctx.problem.with_allowed(ctx.problem.allowed, "the whole corridor model")
+        else:
+            window, rings = step
+            allowed = np.zeros_like(ctx.problem.allowed)
+            for base in bases:
+                allowed |= ctx.problem.restrict_near(ctx.corridors, base, window, rings).allowed
+            sub = ctx.problem.with_allowed(allowed, f"near prior/best: window {window}, {rings} ring(s)")
+        key = sub.allowed.tobytes()
+        if key in searched:
+            continue            # a widening that adds no region
+        searched.add(key)
+        whole = bool(np.array_equal(sub.allowed, ctx.problem.allowed))
+        options = dict(opts.topology_backend_options)
+        if feasible and opts.topology_backend in CUTOFF_BACKENDS:
+            # Only a topology that would gain is of interest: where none exists the MILP
+            # says so from its bound, without searching for the best one.
+            # Its hops are then no longer than the cutoff, and that prunes regions too.
+            options["cutoff"] = (1 - _MIN_GAIN) * best.metrics.d_max_m
+            sub = reach_pruned(sub, options["cutoff"])
+        sol = ctx.mi(sub, opts.topology_backend, time_limit=_search_limit(ctx), options=options,
+                     compact=opts.topology_compact)
+        if sol.relays is None:
+            if whole and sol.status is Status.INFEASIBLE and not feasible:
+                return best, True       # no chain in the whole model (no cutoff was asked)
+            continue
+        if (bound := screen.worth_polishing(sol.assignment, best)) is None:
+            if feasible:
+                break       # the neighbourhood's optimum is a topology already polished, or no better
+            continue
+        label = "topology search (" + ("whole model" if whole else f"window {step[0]}, {step[1]} ring") + ")"
+        found = ctx.polish(label, sol.relays if bound.relays is None else bound.relays,
+                           given if given is not None else sol.relays, sol.assignment)
+        gained = not feasible or (
+            found.feasible and found.metrics.d_max_m < (1 - _MIN_GAIN) * best.metrics.d_max_m)
+        best = better(best, found)
+        if gate.passed_by(best) or (feasible and not gained):
+            break           # good enough, or the neighbourhood holds nothing better
+    return best, False
+
+
+def _search_limit(ctx: SolveContext) -> float:
+    """The time a topology-search MILP may take: what is left, less a reserve for polishing its
+    chain (twice the mean polish so far, at least a tenth of what is left, at most half)."""
+    left = ctx.left()
+    polishes = ctx.record.nlp_solves or 0
+    mean_polish = ctx.timings.get("nlp", 0.0) / polishes if polishes else 0.0
+    return max(left - min(0.5 * left, max(0.1 * left, 2.0 * mean_polish)), 0.0)
 
 
 class _Screen:
