@@ -37,10 +37,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import csr_matrix
 
 from .._errors import InputError
-from ..model._corridor_model import CorridorProblem
+from ..model._corridor_model import CorridorProblem, neighbours, overlapping_pairs
 from ._relaxation import _checked_threshold
 
 __all__ = ["RegionGraphBound", "RegionGraphChecks", "region_graph_bound"]
@@ -85,7 +84,6 @@ class RegionGraphChecks:
     def __init__(self, problem: CorridorProblem):
         self.problem = problem
         self._runs: dict[float, _Propagation] = {}
-        self._neighbours = None         # the adjacency in CSR form, made at the first check
 
     def check(self, threshold_m: float, *, sweeps: int = _SWEEPS, deadline: float | None = None) -> RegionGraphBound:
         """``deadline`` (a ``time.perf_counter()`` instant): the propagation stops there, between
@@ -94,6 +92,8 @@ class RegionGraphChecks:
         if isinstance(sweeps, bool) or not isinstance(sweeps, (int, np.integer)) or sweeps < 1:
             raise InputError("sweeps", sweeps, "must be a positive integer")
         run = self._runs.get(threshold_m)
+        if run is None and deadline is not None and time.perf_counter() > deadline:
+            return RegionGraphBound(threshold_m, False, sweeps=0, settled=False)    # not even begun
         if run is None:
             above = [t for t in self._runs if t > threshold_m]
             if above:
@@ -101,9 +101,7 @@ class RegionGraphChecks:
                 # of T0 hold it: the propagation starts from them, cut to T's reach.
                 run = self._runs[min(above)].narrowed(threshold_m)
             else:
-                if self._neighbours is None:
-                    self._neighbours = csr_matrix(self.problem.adjacent)
-                run = _Propagation(self.problem, threshold_m, self._neighbours)
+                run = _Propagation(self.problem, threshold_m, neighbours(self.problem))
             self._runs[threshold_m] = run
         run.run(int(sweeps), deadline)
         return RegionGraphBound(threshold_m, run.emptied is not None, run.emptied, run.sweeps, run.settled)
@@ -152,27 +150,13 @@ def _subset(pairs, mask):
     return i[mask], j[mask], renumbered[by_j[mask[by_j]]]
 
 
-def _overlapping_pairs(neighbours, regions_a, regions_b, n_regions):
-    """The pairs of overlapping regions (a of ``regions_a``, b of ``regions_b``) as local
-    indices (i, j), i ascending and j ascending within each i, and by_j, their order by j.
-    ``neighbours``: the adjacency in CSR form (a row's columns ascending)."""
-    position = np.full(n_regions, -1)
-    position[regions_b] = np.arange(len(regions_b))
-    first, count = neighbours.indptr[regions_a], np.diff(neighbours.indptr)[regions_a]
-    offsets = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count) + np.repeat(first, count)
-    i = np.repeat(np.arange(len(regions_a)), count)
-    j = position[neighbours.indices[offsets]]
-    i, j = i[j >= 0], j[j >= 0]
-    return i, j, np.argsort(j, kind="stable")
-
-
 class _Propagation:
     """The boxes of one threshold. Hop h keeps its allowed regions ``regions[h]`` and, per region,
     a start box and an end box; a region whose boxes are empty is dropped. ``pairs[h]``: the
     overlapping pairs of hop h's and hop h + 1's regions whose boxes may still meet (the boxes
     only shrink, so a pair that did not meet never does), as local indices."""
 
-    def __init__(self, problem: CorridorProblem, threshold_m: float, neighbours):
+    def __init__(self, problem: CorridorProblem, threshold_m: float, adj):
         self.T = threshold_m * (1 + _TOL_SHARE) + _TOL_M
         T, H = self.T, problem.n_hops
         g, t = problem.gateway, problem.target
@@ -191,7 +175,7 @@ class _Propagation:
             self.regions.append(regions[keep])
             self.start.append((start[0][keep], start[1][keep]))
             self.end.append((end[0][keep], end[1][keep]))
-        self.pairs = [_overlapping_pairs(neighbours, self.regions[h], self.regions[h + 1], problem.n_regions)
+        self.pairs = [overlapping_pairs(adj, self.regions[h], self.regions[h + 1], problem.n_regions)
                       for h in range(H - 1)]
         self.emptied = next((h for h in range(H) if len(self.regions[h]) == 0), None)
         self.settled = self.emptied is not None

@@ -26,6 +26,7 @@ import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.sparse import csr_matrix
 
 from .._errors import InputError
 from ..corridors._corridors import Corridors
@@ -33,14 +34,17 @@ from ..corridors._small_lp import OPTIMAL, small_lp
 from ..scene._scenario import Scenario
 
 __all__ = ["CorridorProblem", "build_corridor_problem", "geometric_order", "hop_assignment",
-           "infer_assignment",
-           "nearest_assignment", "repair_violation_m"]
+           "infer_assignment", "nearest_assignment", "neighbours", "overlapping_pairs", "repair_violation_m"]
 
 # Mixed-integer backends meet constraints to about 1e-6, so their points may sit that far
 # outside a region; the regions keep margin_m (0.25 m) from every building, so this is safe.
 _CONTAIN_TOL = 2e-6
 # A metre outside a region costs the repair this many metres of slack inside another.
 _VIOLATION_WEIGHT = 1e3
+# A repair step over at most this many (region, region) pairs reads the dense overlap matrix;
+# a larger one only the overlapping pairs (on 1,338 regions 3.5x faster; below, the dense step
+# was as fast or faster).
+_DENSE_STEP = 40_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,9 +101,9 @@ class CorridorProblem:
         near = np.zeros_like(self.allowed)
         for h in range(self.n_hops):
             near[h] = own[max(h - window, 0):h + window + 1].any(axis=0)
-        adj = self.adjacent.astype(np.int32)
+        adj = neighbours(self)
         for _ in range(rings):
-            near = near | ((near.astype(np.int32) @ adj) > 0)
+            near = near | ((adj @ near.T.astype(np.int32)).T > 0)     # the overlap graph is symmetric
         return self.with_allowed(near, f"near a chain: window {window}, {rings} ring(s)")
 
     def fix_assignment(self, assignment) -> "CorridorProblem":
@@ -186,7 +190,9 @@ def _repair(problem: CorridorProblem, hop_slack: np.ndarray) -> np.ndarray:
     if _overlapping(problem.adjacent, best):
         return best
     cost = np.where(hop_slack >= 0, -hop_slack, -_VIOLATION_WEIGHT * hop_slack)   # inf where not allowed
-    # Only each hop's allowed regions enter a step (a city of many boxes has thousands).
+    # Only each hop's allowed regions enter a step, and only their overlapping pairs (a city of
+    # many boxes has thousands of regions, each overlapping a few dozen).
+    adj = None if problem.n_regions ** 2 <= _DENSE_STEP else neighbours(problem)
     regions = np.flatnonzero(problem.allowed[0])
     total = cost[0, regions]
     came_from = []
@@ -194,10 +200,16 @@ def _repair(problem: CorridorProblem, hop_slack: np.ndarray) -> np.ndarray:
         here = np.flatnonzero(problem.allowed[h])
         if len(regions) == 0 or len(here) == 0:
             return best
-        step = total[:, None] + np.where(problem.adjacent[np.ix_(regions, here)], 0.0, np.inf)   # (from, to)
-        prev = np.argmin(step, axis=0)
+        if len(regions) * len(here) <= _DENSE_STEP:
+            step = total[:, None] + np.where(problem.adjacent[np.ix_(regions, here)], 0.0, np.inf)   # (from, to)
+            prev = np.argmin(step, axis=0)
+            reached = np.isfinite(step[prev, np.arange(len(here))])
+        else:
+            # the overlap graph is symmetric: pairs listed from this hop's side come by its region
+            j, i, _ = overlapping_pairs(adj, here, regions, problem.n_regions, order_by_j=False)
+            prev, reached = _cheapest_by_key(total[i], j, i, len(here))
         came_from.append((here, regions[prev]))        # hop h's region -> hop h-1's best
-        total = step[prev, np.arange(len(here))] + cost[h, here]
+        total = np.where(reached, total[prev], np.inf) + cost[h, here]
         regions = here
     last = int(np.argmin(total))
     if not np.isfinite(total[last]):
@@ -206,6 +218,23 @@ def _repair(problem: CorridorProblem, hop_slack: np.ndarray) -> np.ndarray:
     for here, prev in reversed(came_from):
         path.append(int(prev[np.searchsorted(here, path[-1])]))
     return np.array(path[::-1], dtype=best.dtype)
+
+
+def _cheapest_by_key(values, keys, rows, size):
+    """Per key in range(size), the row of its least value (the first such row on a tie) and
+    whether the key has a finite one; ``keys`` ascending, ``rows`` ascending within a key."""
+    best_row = np.zeros(size, dtype=np.int64)
+    reached = np.zeros(size, dtype=bool)
+    if len(keys) == 0:
+        return best_row, reached
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    least = np.minimum.reduceat(values, starts)
+    run = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(keys)]))
+    first = np.flatnonzero(values == least[run])
+    _, at = np.unique(run[first], return_index=True)        # the first row at the least value, per run
+    best_row[keys[starts]] = rows[first[at]]
+    reached[keys[starts]] = np.isfinite(least)
+    return best_row, reached
 
 
 def geometric_order(problem: CorridorProblem, chains, violation_weight: float, *, bounds=None,
@@ -252,6 +281,40 @@ def _best_regions(problem: CorridorProblem, chain: np.ndarray) -> tuple[np.ndarr
 def _box_distance(point: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     gap = np.maximum(np.maximum(lo - point, point - hi), 0.0)
     return np.linalg.norm(gap, axis=1)
+
+
+_NEIGHBOURS_CACHE: dict[int, tuple] = {}     # id(adjacency) -> (a weak reference to it, its CSR form)
+
+
+def neighbours(problem: CorridorProblem) -> csr_matrix:
+    """The overlap graph ``problem.adjacent`` in CSR form (a row's columns ascending), made once
+    per adjacency array: every restriction of a model shares its parent's."""
+    adjacent = problem.adjacent
+    with _BOUNDS_LOCK:
+        ref, csr = _NEIGHBOURS_CACHE.get(id(adjacent), (None, None))
+        if ref is not None and ref() is adjacent:
+            return csr
+    csr = csr_matrix(adjacent)
+    key = id(adjacent)
+    with _BOUNDS_LOCK:
+        _NEIGHBOURS_CACHE[key] = (weakref.ref(adjacent, lambda _, key=key: _NEIGHBOURS_CACHE.pop(key, None)), csr)
+    return csr
+
+
+def overlapping_pairs(adj: csr_matrix, regions_a: np.ndarray, regions_b: np.ndarray, n_regions: int, *,
+                      order_by_j: bool = True):
+    """The pairs of overlapping regions (a of ``regions_a``, b of ``regions_b``, both ascending)
+    as local indices (i, j), i ascending and j ascending within each i, and by_j, their order by
+    j (stable; None unless ``order_by_j``). ``adj``: the overlap graph in CSR form
+    (``neighbours``)."""
+    position = np.full(n_regions, -1)
+    position[regions_b] = np.arange(len(regions_b))
+    first, count = adj.indptr[regions_a], np.diff(adj.indptr)[regions_a]
+    offsets = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count) + np.repeat(first, count)
+    i = np.repeat(np.arange(len(regions_a)), count)
+    j = position[adj.indices[offsets]]
+    i, j = i[j >= 0], j[j >= 0]
+    return i, j, np.argsort(j, kind="stable") if order_by_j else None
 
 
 _BOUNDS_CACHE: "weakref.WeakKeyDictionary[Corridors, dict]" = weakref.WeakKeyDictionary()

@@ -60,6 +60,12 @@ class RefineOptions:
     # search on a map whose optimum lies one region over.
     topology_steps: tuple[tuple[int, int], ...] = ((1, 1),)
     topology_backend: str = "highs"        # exact, and takes a cutoff (``CUTOFF_BACKENDS``)
+    # Where a feasible chain is known, each search MILP (for a gain of 0.5 %) may take at most this
+    # (seconds; None: all the time left), and the region-graph and relaxation certificates, which
+    # spare the search, at most this each in all: on the test maps the search's MILPs take
+    # 0.1-0.7 s, on cities of a thousand regions HiGHS had not left the root after 19 s. Without a
+    # feasible chain the search has all the time left (docs/decisions.md).
+    topology_gain_limit_s: float | None = 1.0
     # One outer-approximation round: the topology search needs only the MILP's assignment, and
     # the NLP polish then meets the exact geometry.
     topology_backend_options: dict = field(default_factory=lambda: {"oa_rounds": 1})
@@ -109,6 +115,9 @@ class RefineOptions:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not -0.5 < value < 1.0:
                 raise InputError(name, value, "must be a number in (-0.5, 1)")
+        limit = self.topology_gain_limit_s
+        if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float)) or not limit > 0):
+            raise InputError("topology_gain_limit_s", limit, "must be a positive number of seconds or None")
         share = self.adjust_below_share
         if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0.0 <= share <= 1.0:
             raise InputError("adjust_below_share", share, "must be a number in [0, 1]")

@@ -129,16 +129,15 @@ def arm2air(ctx: SolveContext) -> Result:
             return detour_bound(ctx.scenario, reference_m)
 
     def relaxation(threshold_m: float) -> RelaxationBound:
-        # a certificate may spend half the time left: the topology search it might spare needs the rest
         with ctx.timed("relaxation_bound"):
-            return relaxation_bound(ctx.problem, threshold_m, time.perf_counter() + 0.5 * max(ctx.left(), 0.0))
+            return relaxation_bound(ctx.problem, threshold_m, _certificate_deadline(ctx, "relaxation_bound"))
 
     graph_checks = RegionGraphChecks(ctx.problem)
 
     def region_graph(threshold_m: float, sweeps: int) -> RegionGraphBound:
         with ctx.timed("region_graph_bound"):
-            return graph_checks.check(threshold_m, sweeps=sweeps,
-                                      deadline=time.perf_counter() + 0.5 * max(ctx.left(), 0.0))
+            deadline = _certificate_deadline(ctx, "region_graph_bound")
+            return graph_checks.check(threshold_m, sweeps=sweeps, deadline=deadline)
 
     gate = QualityGate(ctx.scenario, proposals.longest_hop_estimate_m, opts.quality_slack, opts.learned_slack,
                        detour if opts.detour_bound else None, relaxation if opts.relaxation_bound else None,
@@ -270,7 +269,7 @@ def _topology_search(ctx: SolveContext, best: Candidate | None, bases: list, scr
             # Its hops are then no longer than the cutoff, and that prunes regions too.
             options["cutoff"] = (1 - _MIN_GAIN) * best.metrics.d_max_m
             sub = reach_pruned(sub, options["cutoff"])
-        sol = ctx.mi(sub, opts.topology_backend, time_limit=_search_limit(ctx), options=options,
+        sol = ctx.mi(sub, opts.topology_backend, time_limit=_search_limit(ctx, feasible), options=options,
                      compact=opts.topology_compact)
         if sol.relays is None:
             if whole and sol.status is Status.INFEASIBLE and not feasible:
@@ -291,13 +290,27 @@ def _topology_search(ctx: SolveContext, best: Candidate | None, bases: list, scr
     return best, False
 
 
-def _search_limit(ctx: SolveContext) -> float:
+def _certificate_deadline(ctx: SolveContext, stage: str) -> float:
+    """When a certificate's check must stop (a ``perf_counter`` instant): it may spend half the
+    time left (the topology search it might spare needs the rest), and, with
+    ``topology_gain_limit_s``, no more in all its checks than the search it would spare may take."""
+    budget = 0.5 * max(ctx.left(), 0.0)
+    if ctx.options.topology_gain_limit_s is not None:
+        budget = min(budget, max(ctx.options.topology_gain_limit_s - ctx.timings.get(stage, 0.0), 0.0))
+    return time.perf_counter() + budget
+
+
+def _search_limit(ctx: SolveContext, feasible: bool) -> float:
     """The time a topology-search MILP may take: what is left, less a reserve for polishing its
-    chain (twice the mean polish so far, at least a tenth of what is left, at most half)."""
+    chain (twice the mean polish so far, at least a tenth of what is left, at most half), and
+    with a ``feasible`` chain known at most ``topology_gain_limit_s``."""
     left = ctx.left()
     polishes = ctx.record.nlp_solves or 0
     mean_polish = ctx.timings.get("nlp", 0.0) / polishes if polishes else 0.0
-    return max(left - min(0.5 * left, max(0.1 * left, 2.0 * mean_polish)), 0.0)
+    limit = max(left - min(0.5 * left, max(0.1 * left, 2.0 * mean_polish)), 0.0)
+    if feasible and ctx.options.topology_gain_limit_s is not None:
+        limit = min(limit, ctx.options.topology_gain_limit_s)
+    return limit
 
 
 class _Screen:
