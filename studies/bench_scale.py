@@ -67,7 +67,9 @@ def _row(name: str, scn: ao.Scenario, time_limit: float) -> dict:
                 wall_s=wall, cpu_s=cpu, status=res.status.value, ran_out_in=rec.ran_out_in,
                 verified=bool(res.chain is not None and ao.evaluate(scn, res.chain).feasible),
                 c_bot_bps=float(res.metrics.c_bot_bps), gap_sl=gap, topology=bool(rec.topology_search),
-                nlp_iterations=rec.nlp_iterations, peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+                nlp_iterations=rec.nlp_iterations, winner=rec.winner, searches=len(rec.mi or []),
+                search_s=sum(m.get("time_s") or 0.0 for m in rec.mi or []),
+                peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
                 stages={k: round(v, 4) for k, v in res.timings_s.items() if k != "total"})
 
 

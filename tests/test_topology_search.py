@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 import arm2air_opt as ao
 
@@ -39,3 +40,31 @@ def test_a_corridor_model_without_a_chain_ends_infeasible_and_the_exact_model_ag
     assert res.status is ao.Status.INFEASIBLE, (res.status, res.message)
     assert "no chain of the corridor model" in res.message
     assert ao.solve(scn, method="micp", backend="scip", time_limit=30).status is ao.Status.INFEASIBLE
+
+
+def test_with_a_feasible_chain_each_search_keeps_to_the_gain_limit(monkeypatch):
+    scn = ao.generate_city("downtown", 82714671, relays=7)      # a fresh map whose default solve searches
+    asked = []
+    real_mi = ao.SolveContext.mi
+
+    def mi(self, problem, backend, time_limit=None, options=None, compact=False):
+        asked.append((time_limit, "cutoff" in (options or {})))
+        return real_mi(self, problem, backend, time_limit=time_limit, options=options, compact=compact)
+
+    monkeypatch.setattr(ao.SolveContext, "mi", mi)
+    for limit in (0.2, None):
+        asked.clear()
+        res = ao.solve(scn, time_limit=30, options=ao.RefineOptions(topology_gain_limit_s=limit))
+        assert res.feasible and res.solver.topology_search and asked, (res.status, res.message)
+        assert all(cutoff for _, cutoff in asked)           # a search for a gain: a chain was known
+        if limit is None:
+            assert all(t > 5.0 for t, _ in asked), asked      # the time left, less the polish's reserve
+        else:
+            assert all(t <= limit for t, _ in asked), asked
+
+
+def test_the_gain_limit_is_checked():
+    for bad in (0, -1.0, True, "1"):
+        with pytest.raises(ao.InputError, match="topology_gain_limit_s"):
+            ao.RefineOptions(topology_gain_limit_s=bad)
+    assert ao.RefineOptions(topology_gain_limit_s=None).topology_gain_limit_s is None
