@@ -79,7 +79,8 @@ def region_graph_bound(problem: CorridorProblem, threshold_m: float, *, sweeps: 
 class RegionGraphChecks:
     """The region-graph checks of one corridor problem: a threshold asked for again with more
     sweeps goes on where its propagation stopped, so that a quick check can be deepened later
-    at the cost of the sweeps it lacked."""
+    at the cost of the sweeps it lacked; a new threshold below one already checked starts from
+    the boxes of the nearest above it."""
 
     def __init__(self, problem: CorridorProblem):
         self.problem = problem

@@ -21,7 +21,8 @@
 6. Topology search, when still none passes: the corridor model restricted to the regions near
    the best chain, the caller's prior and the coarse grid route (``topology_steps``; by default
    their own regions and one ring of neighbours), for a longest hop at least ``_MIN_GAIN``
-   shorter than the best chain's.
+   shorter than the best chain's, each MILP within ``topology_gain_limit_s``; without a feasible
+   chain, widened up to the whole model while time remains (``_topology_search``).
 7. The free-hop refinement (``_free_hops``): hops leave their single regions, each held in a
    free polytope grown around it, while the bottleneck rises. It takes the place of the last
    endpoint adjustment; with ``free_hop_rounds=0`` the chain is adjusted instead (after a
