@@ -97,6 +97,20 @@ def test_a_quick_check_deepened_is_the_deep_check(wall_problems):
             assert checks.check(factor * optimum, sweeps=16) == again
 
 
+@pytest.mark.parametrize("regions", ["boxes", "polytopes"])
+def test_thresholds_asked_from_above_start_from_the_boxes_above_and_stay_sound(wall_problems, regions):
+    problem = wall_problems[regions]
+    optimum = _optimum(problem)
+    factors = (1.2, 1.05, 1.0, 1.0 - 1e-6, 0.9995, 0.999, 0.99, 0.95)
+    checks = RegionGraphChecks(problem)
+    for factor in factors:                  # each new threshold starts from the one just above
+        narrowed = checks.check(factor * optimum, sweeps=8)
+        fresh = region_graph_bound(problem, factor * optimum, sweeps=8)
+        assert fresh.certified <= narrowed.certified            # at least as tight
+        assert not (narrowed.certified and factor >= 1.0)        # never past the exact optimum
+    assert checks.check(0.999 * optimum).certified
+
+
 def test_a_hop_without_regions_is_certified_at_once(wall_problems):
     problem = wall_problems["boxes"]
     allowed = problem.allowed.copy()
