@@ -68,3 +68,14 @@ def test_the_gain_limit_is_checked():
         with pytest.raises(ao.InputError, match="topology_gain_limit_s"):
             ao.RefineOptions(topology_gain_limit_s=bad)
     assert ao.RefineOptions(topology_gain_limit_s=None).topology_gain_limit_s is None
+
+
+def test_with_a_feasible_chain_a_model_too_large_is_not_searched(monkeypatch):
+    from arm2air_opt.refine import _pipeline
+    scn = ao.generate_city("downtown", 82714671, relays=7)
+    searched = ao.solve(scn, time_limit=30)
+    assert searched.solver.topology_search and searched.solver.mi
+    pairs = max(m["allowed_pairs"] for m in searched.solver.mi)
+    monkeypatch.setattr(_pipeline, "_MAX_GAIN_SEARCH_PAIRS", pairs - 1)
+    res = ao.solve(scn, time_limit=30)
+    assert res.feasible and res.solver.topology_search and not res.solver.mi, res.solver.mi

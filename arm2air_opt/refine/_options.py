@@ -61,11 +61,10 @@ class RefineOptions:
     topology_steps: tuple[tuple[int, int], ...] = ((1, 1),)
     topology_backend: str = "highs"        # exact, and takes a cutoff (``CUTOFF_BACKENDS``)
     # Where a feasible chain is known, each search MILP (for a gain of 0.5 %) may take at most this
-    # (seconds; None: all the time left), and the region-graph and relaxation certificates, which
-    # spare the search, at most this each in all: on the test maps the search's MILPs take
-    # 0.1-0.7 s, on cities of a thousand regions HiGHS had not left the root after 19 s. Without a
-    # feasible chain the search has all the time left (docs/decisions.md).
-    topology_gain_limit_s: float | None = 1.0
+    # (seconds; None: all the time left): on the test maps they take 0.1-0.7 s, at 15 relays up to
+    # 0.9 s on a loaded machine, where a 1 s limit lost a gain of 3.5 %. Without a feasible chain
+    # the search has all the time left (docs/decisions.md).
+    topology_gain_limit_s: float | None = 5.0
     # One outer-approximation round: the topology search needs only the MILP's assignment, and
     # the NLP polish then meets the exact geometry.
     topology_backend_options: dict = field(default_factory=lambda: {"oa_rounds": 1})

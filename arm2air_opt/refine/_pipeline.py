@@ -21,8 +21,9 @@
 6. Topology search, when still none passes: the corridor model restricted to the regions near
    the best chain, the caller's prior and the coarse grid route (``topology_steps``; by default
    their own regions and one ring of neighbours), for a longest hop at least ``_MIN_GAIN``
-   shorter than the best chain's, each MILP within ``topology_gain_limit_s``; without a feasible
-   chain, widened up to the whole model while time remains (``_topology_search``).
+   shorter than the best chain's, each MILP within ``topology_gain_limit_s`` and none on a model
+   too large to search within seconds; without a feasible chain, widened up to the whole model
+   while time remains (``_topology_search``).
 7. The free-hop refinement (``_free_hops``): hops leave their single regions, each held in a
    free polytope grown around it, while the bottleneck rises. It takes the place of the last
    endpoint adjustment; with ``free_hop_rounds=0`` the chain is adjusted instead (after a
@@ -63,6 +64,14 @@ _MIN_GAIN = 0.005          # a topology step that shortens the longest hop by le
 # Without a feasible chain the search widens this often (window + 1, rings doubled), then takes
 # the whole model.
 _MAX_WIDENINGS = 3
+# With a feasible chain, a restricted model of more (hop, region) pairs is not searched: HiGHS had
+# not left the root after 19 s at 5,441 (a 252-building city), where the test maps' searches have
+# at most a few hundred; as for the relaxation (bounds._relaxation).
+_MAX_GAIN_SEARCH_PAIRS = 2_000
+# With a feasible chain, each certificate (the region graph, the relaxation) may spend at most
+# this over the solve: a check takes milliseconds on the test maps and certified nothing in
+# seconds on cities of a thousand regions, where the search it would spare is not run.
+_CERTIFICATE_BUDGET_S = 1.0
 # Overfly candidates fly this far below the corridor's ceiling (inside the free slabs over the
 # roofs just below it) and are displaced sideways in steps of this share of the span.
 _OVERFLY_BELOW_CEILING_M = 0.3
@@ -270,6 +279,8 @@ def _topology_search(ctx: SolveContext, best: Candidate | None, bases: list, scr
             # Its hops are then no longer than the cutoff, and that prunes regions too.
             options["cutoff"] = (1 - _MIN_GAIN) * best.metrics.d_max_m
             sub = reach_pruned(sub, options["cutoff"])
+            if sub.n_assignments > _MAX_GAIN_SEARCH_PAIRS:
+                break           # too large to search for a gain within seconds
         sol = ctx.mi(sub, opts.topology_backend, time_limit=_search_limit(ctx, feasible), options=options,
                      compact=opts.topology_compact)
         if sol.relays is None:
@@ -293,11 +304,9 @@ def _topology_search(ctx: SolveContext, best: Candidate | None, bases: list, scr
 
 def _certificate_deadline(ctx: SolveContext, stage: str) -> float:
     """When a certificate's check must stop (a ``perf_counter`` instant): it may spend half the
-    time left (the topology search it might spare needs the rest), and, with
-    ``topology_gain_limit_s``, no more in all its checks than the search it would spare may take."""
-    budget = 0.5 * max(ctx.left(), 0.0)
-    if ctx.options.topology_gain_limit_s is not None:
-        budget = min(budget, max(ctx.options.topology_gain_limit_s - ctx.timings.get(stage, 0.0), 0.0))
+    time left (the topology search it might spare needs the rest), and no more than
+    ``_CERTIFICATE_BUDGET_S`` in all its checks of the solve."""
+    budget = min(0.5 * max(ctx.left(), 0.0), max(_CERTIFICATE_BUDGET_S - ctx.timings.get(stage, 0.0), 0.0))
     return time.perf_counter() + budget
 
 
