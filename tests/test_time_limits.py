@@ -83,3 +83,18 @@ def test_a_fresh_process_solve_past_its_deadline_says_which_stage_ran_out():
         assert r["message"].startswith(f"the time limit of 0.05 s ran out during {r['ran_out_in']}"), r
         assert "Iris" in r["ran_out_in"] and not r["chain"], r
         assert "corridors" in r["stages"] and "total" in r["stages"], r
+
+
+def test_no_nlp_of_a_new_size_is_built_with_less_time_left_than_a_build_took(monkeypatch):
+    """A build cannot stop part-way (seconds at 50 relays): with less time left than the last
+    build for the relay count took, a polish that needs a new build is not begun, and the
+    Result says which stage the time ran out in."""
+    from arm2air_opt.refine import _context
+    scn = ao.generate_city("downtown", 7)
+    monkeypatch.setattr(_context, "_BUILT", set())                  # as if no build were made yet
+    monkeypatch.setattr(_context, "_BUILD_S", {scn.relays: 1e6})    # and one took longer than any limit
+    res = ao.solve(scn, time_limit=30)
+    assert res.status is ao.Status.TIMEOUT, (res.status, res.message)
+    assert "too little time left to build" in res.solver.ran_out_in
+    assert res.solver.nlp_status and all("less than a build" in s for s in res.solver.nlp_status)
+    assert not _context._BUILT                                      # and no build was begun

@@ -29,7 +29,7 @@ from ..scene._record import SolveRecord
 from ..scene._result import Result, Status
 from ..scene._scenario import Scenario
 from ._free_hops import free_hop_refinement
-from ._nlp import NLPSolution, borrow_refinement_nlp
+from ._nlp import NLPSolution, _key, borrow_refinement_nlp
 from ._objective import objective_value
 from ._options import RefineOptions
 from ._speed import SpeedLimit
@@ -46,6 +46,12 @@ if TYPE_CHECKING:
     from ._warmstart import WarmStart
 
 __all__ = ["Candidate", "SolveContext", "better"]
+
+# The NLP builds this process has made (``_nlp._key``), and the time the last build for each
+# relay count took: a build cannot stop part-way (3.6 s at 50 relays, 9 s on a loaded machine),
+# so one for a new size is not begun with less time left than the last such build took.
+_BUILT: set[tuple] = set()
+_BUILD_S: dict[int, float] = {}
 
 
 @dataclass(eq=False)
@@ -261,8 +267,21 @@ class SolveContext:
             return self.verify(label, start, prior, assignment, sol)
         n_pivots = 0 if pivots is None else pivots[1].shape[1]
         limit = self.speed_limit
-        with self.timed("nlp"), borrow_refinement_nlp(self.scenario.relays, A.shape[1], n_pivots,
-                                                      speed_limit=limit is not None) as nlp:
+        n = self.scenario.relays
+        key = _key(n, A.shape[1], n_pivots, limit is not None)
+        if key not in _BUILT and self.left() < _BUILD_S.get(n, 0.0):
+            if self._ran_out is None:           # the Result says timeout: time cut the solve short
+                self._ran_out = "the NLP polish (too little time left to build it)"
+            sol = NLPSolution(Status.FAILED, None, None, 0, 0.0,
+                              f"TimeoutError: {self.left():.2f} s left, less than a build of the NLP took "
+                              f"({_BUILD_S[n]:.2f} s)")
+            self.record.count_nlp(sol.iterations, sol.return_status)
+            return self.verify(label, start, prior, assignment, sol)
+        t_borrow = time.perf_counter()
+        with self.timed("nlp"), borrow_refinement_nlp(n, A.shape[1], n_pivots, speed_limit=limit is not None) as nlp:
+            if key not in _BUILT:
+                _BUILT.add(key)
+                _BUILD_S[n] = time.perf_counter() - t_borrow
             duals = nlp.adopted_duals(duals)
             sol = nlp.solve(self.scenario, start, prior, A, b, self.options.weights, time_limit=self.left(),
                             pivots=pivots, relay_box=relay_box, duals=duals,
