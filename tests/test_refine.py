@@ -296,6 +296,20 @@ def test_warm_restart_from_the_optimum_converges_in_few_iterations():
         np.testing.assert_allclose(again.relays, cold.relays, atol=1e-3)
 
 
+def test_a_start_near_the_optimum_reaches_the_same_optimum_with_a_small_barrier():
+    """From the assignment's cone-program chain (how ``arm2air`` starts its polishes), the
+    ``near_optimum`` solve lands where the default cold solve does."""
+    scn = wall_scenario()
+    nlp, _, _, sol, A, b = _nlp_point(scn, np.random.default_rng(3))
+    problem = ao.build_corridor_problem(scn, ao.free_space_corridors(scn))
+    cone = ao.assignment_bound(problem, sol.assignment)
+    default = nlp.solve(scn, cone.relays, cone.relays, A, b)
+    near = nlp.solve(scn, cone.relays, cone.relays, A, b, near_optimum=True)
+    assert default.status is ao.Status.OPTIMAL and near.status is ao.Status.OPTIMAL
+    assert near.objective == pytest.approx(default.objective, rel=1e-7)
+    np.testing.assert_allclose(near.relays, default.relays, atol=1e-3)
+
+
 def test_nlp_weights_are_validated():
     with pytest.raises(ao.InputError, match="weights.delay"):
         ao.NLPWeights(delay=-1.0)

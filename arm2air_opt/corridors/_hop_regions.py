@@ -56,13 +56,12 @@ from scipy.spatial import HalfspaceIntersection
 from ..scene._geometry import Box
 from ..scene._scenario import Scenario
 from ._corridors import SOLVER_PAD_M
+from ._segment_box import near_stretch, nearest_on_segments
 
 __all__ = ["GrownParts", "HopRegions", "grown_parts", "hop_regions"]
 
 _SHRINK = 0.99          # a shrunk trust box stops this share of the way to the nearest part left out
 _AXIS_EPS = 1e-9
-_GOLDEN_ROUNDS = 40     # the nearest point's parameter to ~1e-8 of the hop
-_BISECT_ROUNDS = 24
 # A hop's points within this much of its nearest distance to a box count as its contact stretch;
 # a stretch longer than _STRETCH_SHARE of the hop is held beyond the box at both its ends.
 _STRETCH_TOL_M = 0.02
@@ -187,56 +186,6 @@ def _best_planes(p: np.ndarray, q: np.ndarray, parts: GrownParts, which: np.ndar
     a = np.where(plus[:, None], 1.0, -1.0) * axes[rows, best]
     b = np.where(plus, part.min(axis=1)[rows, best], -part.max(axis=1)[rows, best])
     return a, b, gap[rows, best]
-
-
-def _dist2_to_boxes(p, d, lo, hi, t):
-    x = p + t[:, None] * d
-    return np.sum((x - np.clip(x, lo, hi)) ** 2, axis=1)
-
-
-def _nearest_to_boxes(p: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """For segments p -> q and boxes [lo, hi] (all (T, 3)): the parameter s (T,) of the
-    segment's point nearest its box (golden-section search: the distance is convex in s) and
-    that point (T, 3)."""
-    d = q - p
-
-    def dist2(t):
-        return _dist2_to_boxes(p, d, lo, hi, t)
-
-    ratio = (np.sqrt(5.0) - 1.0) / 2.0
-    a, c = np.zeros(len(p)), np.ones(len(p))
-    t1, t2 = c - ratio, a + ratio
-    f1, f2 = dist2(t1), dist2(t2)
-    for _ in range(_GOLDEN_ROUNDS):
-        left = f1 <= f2                          # the minimum lies in [a, t2]: t1 becomes the new t2
-        c, a = np.where(left, t2, c), np.where(left, a, t1)
-        t_new = np.where(left, c - ratio * (c - a), a + ratio * (c - a))
-        f_new = dist2(t_new)
-        t1, t2, f1, f2 = (np.where(left, t_new, t2), np.where(left, t1, t_new),
-                          np.where(left, f_new, f2), np.where(left, f1, f_new))
-    s = (a + c) / 2.0
-    return s, p + s[:, None] * d
-
-
-def _near_stretch(p, q, lo, hi, s, dist, tol):
-    """The ends (s_lo, s_hi) (T,) of the stretch of each segment within ``tol`` of its nearest
-    distance to its box (bisection on each side of s: the distance is convex in s). A hop that
-    runs along a face has a long stretch: one point held beyond the face would let the rest of
-    it turn into the box."""
-    d = q - p
-    limit = (dist + tol) ** 2
-
-    def end(outer):
-        inside, outside = s.copy(), outer.copy()         # inside: within the stretch
-        near = _dist2_to_boxes(p, d, lo, hi, outside) <= limit
-        inside = np.where(near, outside, inside)
-        for _ in range(_BISECT_ROUNDS):
-            mid = (inside + outside) / 2.0
-            ok = _dist2_to_boxes(p, d, lo, hi, mid) <= limit
-            inside, outside = np.where(ok, mid, inside), np.where(ok, outside, mid)
-        return inside
-
-    return end(np.zeros_like(s)), end(np.ones_like(s))
 
 
 def _outside(toward: np.ndarray) -> np.ndarray:
@@ -376,10 +325,10 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
         if len(near):
             hp, pp = p[hop_idx[near]], q[hop_idx[near]]
             lo_in, hi_in = parts.lo[part_idx[near]] + inset, parts.hi[part_idx[near]] - inset
-            s_all[near], nearest = _nearest_to_boxes(hp, pp, lo_in, hi_in)
+            s_all[near], nearest = nearest_on_segments(hp, pp, lo_in, hi_in)
             toward = nearest - np.clip(nearest, lo_in, hi_in)               # from the box to the hop
             dist = np.linalg.norm(toward, axis=1)
-            s_lo[near], s_hi[near] = _near_stretch(hp, pp, lo_in, hi_in, s_all[near], dist, _STRETCH_TOL_M)
+            s_lo[near], s_hi[near] = near_stretch(hp, pp, lo_in, hi_in, s_all[near], dist, _STRETCH_TOL_M)
             pivoting[near] = (dist - inset < pivot_within_m) & (dist > 0.25 * SOLVER_PAD_M)
             # The normal at the hop's point nearest the box, for every row of the box: at both ends
             # of a stretch too (a normal of its own at an end that lies past the face's edge would

@@ -229,22 +229,26 @@ class SolveContext:
         return cand
 
     def polish(self, label: str, start: np.ndarray, prior: np.ndarray | None = None,
-               assignment: np.ndarray | None = None, duals: tuple[np.ndarray, np.ndarray] | None = None) -> Candidate:
+               assignment: np.ndarray | None = None, duals: tuple[np.ndarray, np.ndarray] | None = None,
+               near_optimum: bool = False) -> Candidate:
         """The refinement NLP (IPOPT) from the relays ``start`` (N, 3), each hop held in its
         assigned free region; with no assignment, each hop gets the region that holds it or,
         where none does, the one it violates least. Movement is measured from ``prior``
         (default: the start itself); ``duals``: (lam_x, lam_g) of an earlier polish of the same
-        build, for a primal-dual warm start. Under ``speed_limit`` every relay stays within its
+        build, for a primal-dual warm start; ``near_optimum``: ``start`` is close to the
+        polish's optimum (for example the assignment's cone-program chain), so IPOPT starts
+        with a small barrier parameter. Under ``speed_limit`` every relay stays within its
         radius. Returns the verified candidate."""
         start = np.asarray(start, dtype=float)
         problem = self.problem
         if assignment is None:
             assignment = nearest_assignment(problem, self.chain(start))
         A, b = problem.region_halfspaces(assignment)
-        return self.polish_in(label, start, A, b, prior, assignment, duals=duals)
+        return self.polish_in(label, start, A, b, prior, assignment, duals=duals, near_optimum=near_optimum)
 
     def polish_in(self, label: str, start: np.ndarray, A: np.ndarray, b: np.ndarray, prior: np.ndarray | None = None,
-                  assignment: np.ndarray | None = None, pivots=None, relay_box=None, duals=None) -> Candidate:
+                  assignment: np.ndarray | None = None, pivots=None, relay_box=None, duals=None,
+                  near_optimum: bool = False) -> Candidate:
         """The refinement NLP from ``start`` (N, 3) with each hop h held in ``A[h] x <= b[h]``
         ((N+1, F, 3), (N+1, F): any free convex regions) and, where given, ``pivots`` (the NLP's
         pivot and edge rows, (a, e, s[, c, d])), ``relay_box`` (lo, hi) (N, 3) bounds on the
@@ -261,7 +265,7 @@ class SolveContext:
             duals = nlp.adopted_duals(duals)
             sol = nlp.solve(self.scenario, start, prior, A, b, self.options.weights, time_limit=self.left(),
                             pivots=pivots, relay_box=relay_box, duals=duals,
-                            speed=None if limit is None else limit.nlp_data)
+                            speed=None if limit is None else limit.nlp_data, near_optimum=near_optimum)
         self.record.count_nlp(sol.iterations, sol.return_status)
         relays = sol.relays if sol.relays is not None else start
         return self.verify(label, relays, prior, assignment, sol)

@@ -30,17 +30,41 @@ from ..corridors._hop_regions import HopRegions, hop_regions
 from ..model._corridor_model import nearest_assignment
 from ..scene._geometry import LOS_TOL_M, segments_blocked
 from ..scene._metrics import evaluate_many
+from ..scene._result import Status
 
 if TYPE_CHECKING:
     from ._context import Candidate, SolveContext
+    from ._nlp import NLPSolution
 
 __all__ = ["free_hop_refinement"]
 
 _MIN_GAIN = 2e-4        # a round that shortens the longest hop by less than this share ends the stage
 _HALVINGS = 2           # step halvings of a hop's relays before the hop gets planes alone
 _BACK_OFF = np.array([0.75, 0.5, 0.3, 0.15])     # shares of a round that cut a corner, tried in turn
-_STEP_SHARE = 0.05
+_STEP_SHARE = 0.2
 _STEP_GROW = 1.5
+# A multiplier above this holds the optimum (IPOPT leaves those of slack rows near tol / slack, 1e-8 m)
+_HOLDING_DUAL = 1e-5
+_SKIP_UNHELD = True     # off only to compare: the round it skips would end the stage without gain
+
+
+def _held_by_regions(sol: NLPSolution | None, scenario) -> bool:
+    """Whether the LoS rows of the NLP that gave ``sol`` (its region, pivot and edge rows and
+    the relay bounds inside the workspace) held its optimum: one of their multipliers above
+    ``_HOLDING_DUAL``; True where that cannot be told (no converged NLP). Where none did, the
+    optimum is a KKT point of the NLP without them, so regions regrown around it (which hold
+    it) leave IPOPT where it is: a round cannot gain."""
+    if sol is None or sol.status != Status.OPTIMAL or sol.lam_g is None or not sol.blocks:
+        return True
+    for name in ("los", "pivot"):
+        rows = sol.blocks.get(name)
+        if rows is not None and np.any(np.abs(sol.lam_g[rows]) > _HOLDING_DUAL):
+            return True
+    ws = scenario.workspace
+    lo, hi = np.array([ws.min[0], ws.min[1], ws.z_min]), np.array([ws.max[0], ws.max[1], ws.z_max])
+    at_workspace = (np.abs(sol.relays - lo) < 1e-6) | (np.abs(sol.relays - hi) < 1e-6)
+    bound_held = np.abs(sol.lam_x[:-1].reshape(sol.relays.shape)) > _HOLDING_DUAL
+    return bool(np.any(bound_held & ~at_workspace))
 
 
 def _with_fallbacks(ctx: SolveContext, best: Candidate, grown: HopRegions) -> tuple[np.ndarray, np.ndarray]:
@@ -105,6 +129,8 @@ def free_hop_refinement(ctx: SolveContext, best: Candidate | None) -> Candidate 
     duals = None if best.nlp is None else best.nlp.duals
     for _ in range(opts.free_hop_rounds):
         if ctx.out_of_time("free-hop refinement"):
+            break
+        if _SKIP_UNHELD and not _held_by_regions(best.nlp, ctx.scenario):
             break
         with ctx.timed("hop_regions"):
             grown = hop_regions(ctx.scenario, best.chain, margin_m=top_step, max_planes=opts.free_hop_planes,

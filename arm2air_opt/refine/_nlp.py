@@ -216,10 +216,27 @@ class RefinementNLP:
             # guards the caller's budget; the pipeline skips the NLP when no time is left.
             "ipopt.max_wall_time": _MAX_WALL_S,
         }
-        self.solver = ca.nlpsol("refine", "ipopt", {"x": w, "p": p, "f": f, "g": gexpr}, opts)
         opts_warm = dict(opts, **{"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                                   "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6})
-        self.solver_warm = ca.nlpsol("refine_warm", "ipopt", {"x": w, "p": p, "f": f, "g": gexpr}, opts_warm)
+        # Each solver is built on its first solve: a build takes 60-220 ms (its derivatives), and
+        # most builds serve only cold solves (corridor polishes) or only warm ones (free-hop rounds).
+        # From a start near the NLP's optimum (the cone program's chain of the same regions), a
+        # small fixed barrier: cold polishes of arm2air's candidates took 977 IPOPT iterations
+        # instead of 1,211 on 40 fresh maps (seed 67) and reached the same objectives (within
+        # 6e-9); from the baselines' far starts it took more and twice missed, so it is not the default.
+        opts_near = dict(opts, **{"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-6})
+        self._problem = {"x": w, "p": p, "f": f, "g": gexpr}
+        self._options = {"refine": opts, "refine_warm": opts_warm, "refine_near": opts_near}
+        self._solvers: dict = {}
+
+    def _solver(self, name: str):
+        """The IPOPT solver ``refine`` (cold), ``refine_warm`` or ``refine_near``, built on first use."""
+        if name not in self._solvers:
+            import casadi as ca
+
+            with _BUILD_LOCK:
+                self._solvers[name] = ca.nlpsol(name, "ipopt", self._problem, self._options[name])
+        return self._solvers[name]
 
     # ---------------------------------------------------------------------------------
 
@@ -307,12 +324,13 @@ class RefinementNLP:
               weights: NLPWeights = NLPWeights(), *, duals: tuple[np.ndarray, np.ndarray] | None = None,
               time_limit: float | None = None, pivots=None,
               relay_box: tuple[np.ndarray, np.ndarray] | None = None,
-              speed: tuple[np.ndarray, float] | None = None) -> NLPSolution:
+              speed: tuple[np.ndarray, float] | None = None, near_optimum: bool = False) -> NLPSolution:
         """Solve from the relays ``start`` (N, 3). ``duals`` = (lam_x, lam_g) from an earlier
         solve gives a primal-dual warm start; ``pivots``: see ``parameters``; ``relay_box``:
         bounds (lo, hi) (N, 3) on each relay within the workspace (a trust region); ``speed``
         = (anchors (N, 3), R): every relay within R metres of its anchor (the ``speed_limit``
-        build only)."""
+        build only); ``near_optimum``: the start is close to the optimum (a cold solve then
+        starts with a small barrier parameter)."""
         t0 = time.perf_counter()
         p = self.parameters(scenario, prior, A, b, weights, pivots, speed)
         lbx, ubx = self.bounds(scenario, speed)
@@ -321,14 +339,14 @@ class RefinementNLP:
             ubx[:-1] = np.minimum(ubx[:-1], np.asarray(relay_box[1], float).ravel())
         w0 = np.clip(self.initial_point(p, start), lbx, ubx)
         args = {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": self._lbg, "ubg": self._ubg}
-        solver = self.solver
         if duals is not None:
             args["lam_x0"], args["lam_g0"] = duals
-            solver = self.solver_warm
         with self._lock:        # a CasADi solver keeps its working memory inside: one call at a time
             try:
                 if time_limit is not None and time_limit <= 0:
                     raise TimeoutError("no time left for the NLP")
+                solver = self._solver("refine_warm" if duals is not None else
+                                      "refine_near" if near_optimum else "refine")
                 out = solver(**args)
             except Exception as exc:  # IPOPT/CasADi failure becomes a status
                 return NLPSolution(Status.FAILED, None, None, 0, time.perf_counter() - t0,

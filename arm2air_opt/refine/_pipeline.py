@@ -171,7 +171,8 @@ def arm2air(ctx: SolveContext) -> Result:
             # From the cone program's chain (fewer IPOPT iterations), the movement measured from
             # the candidate's own.
             start = relays if bound.relays is None else bound.relays
-            best = better(best, ctx.polish(label, start, given if given is not None else relays, assignment))
+            best = better(best, ctx.polish(label, start, given if given is not None else relays, assignment,
+                                           near_optimum=bound.relays is not None))
         # A certified bound may stop at any candidate; the estimate only once every hypothesis
         # (they come first) is polished or shown unable to beat the best, since an estimate above
         # the optimum would pass the first fair one. The relaxation is solved then, not for the
@@ -219,7 +220,8 @@ def arm2air(ctx: SolveContext) -> Result:
                 break           # the neighbourhood's optimum is a topology already polished, or no better
             label = f"topology search (window {window}, {rings} ring)"
             found = ctx.polish(label, sol.relays if bound.relays is None else bound.relays,
-                               given if given is not None else sol.relays, sol.assignment)
+                               given if given is not None else sol.relays, sol.assignment,
+                               near_optimum=bound.relays is not None)
             gained = best is None or not best.feasible or (
                 found.feasible and found.metrics.d_max_m < (1 - _MIN_GAIN) * best.metrics.d_max_m)
             best = better(best, found)
@@ -320,7 +322,8 @@ def _adjust(ctx: SolveContext, best: Candidate | None, screen: _Screen) -> Candi
         if (bound := screen.worth_polishing(assignment, best)) is None:
             break
         cand = ctx.polish(best.label + " + adjusted", best.relays if bound.relays is None else bound.relays,
-                          best.prior if best.prior is not None else best.relays, assignment)
+                          best.prior if best.prior is not None else best.relays, assignment,
+                          near_optimum=bound.relays is not None)
         if better(best, cand) is best:
             break
         best = cand
