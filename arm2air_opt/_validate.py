@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import fields
+from itertools import chain
 from numbers import Integral, Real
 from pathlib import Path
 
@@ -95,6 +96,8 @@ def numeric_leaves(value: object, field: str, error: type[InputError] = Scenario
     """Every leaf must be a real number: numpy would silently accept ``True`` or ``"2"``.
     Walked with a stack, not recursion, so that deep nesting cannot overflow it; each list
     is walked once, so that a list holding itself ends the walk too."""
+    if _plain_rows(value):
+        return
     stack, seen = [value], set()
     while stack:
         item = stack.pop()
@@ -109,6 +112,17 @@ def numeric_leaves(value: object, field: str, error: type[InputError] = Scenario
             if hasattr(item, "__array__") and np.asarray(item).dtype.kind in "iuf":
                 continue  # another library's numeric array (a tensor, an xarray)
             raise error(field, value, "must contain only numbers")
+
+
+_PLAIN = frozenset((int, float))
+
+
+def _plain_rows(value: object) -> bool:
+    """A list of lists of plain ints and floats (vertices as JSON gives them), checked at C
+    speed: the walk below costs about 1 us a number, most of a big city's import."""
+    if not isinstance(value, list) or not all(type(row) is list for row in value):
+        return False
+    return set(map(type, chain.from_iterable(value))) <= _PLAIN
 
 
 def _fmt(shape: tuple[int | None, ...]) -> str:

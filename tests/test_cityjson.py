@@ -489,3 +489,93 @@ def test_a_cityjsonseq_stream_with_a_bad_line_names_it(tmp_path):
     with pytest.raises(ScenarioError, match="line 4") as err:
         import_cityjson(stream)
     assert "CityJSONFeature" in str(err.value)
+
+
+def _same_but_source(a, b) -> bool:
+    """Equal scenarios, but for the file name in their provenance."""
+    import dataclasses
+
+    return a == dataclasses.replace(b, provenance=dataclasses.replace(b.provenance, source=a.provenance.source))
+
+
+def test_a_stream_crops_as_it_reads_to_the_documents_crop(docs, imported, tmp_path):
+    stream = tmp_path / "delft.city.jsonl"
+    stream.write_text("\n".join(json.dumps(line) for line in _as_sequence(docs["delft"])) + "\n")
+    ox, oy, _ = imported["delft"][0].provenance.origin
+    rect = (ox + 60.0, oy + 40.0, ox + 150.0, oy + 110.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CityJSONWarning)
+        from_doc, from_stream = import_cityjson(shipped_city("delft"), crop=rect), import_cityjson(stream, crop=rect)
+    assert 0 < len(from_stream.buildings) < 160
+    assert [b.name for b in from_stream.buildings] == [b.name for b in from_doc.buildings]
+    assert _same_but_source(from_stream, from_doc)
+    far = (ox - 500.0, oy - 500.0, ox - 400.0, oy - 400.0)
+    with pytest.raises(ScenarioError) as err:
+        import_cityjson(stream, crop=far)
+    assert err.value.field == "crop"
+
+
+def test_a_bad_feature_names_the_file_line_and_field(docs, tmp_path):
+    lines = _as_sequence(docs["delft"])[:4]
+    key = next(k for k, o in lines[2]["CityObjects"].items() if o.get("geometry"))
+    lines[2]["CityObjects"][key]["geometry"][0]["boundaries"] = [[[[10_000]]]]
+    stream = tmp_path / "bad.jsonl"
+    stream.write_text("\n".join(json.dumps(line) for line in lines) + "\n")
+    with pytest.raises(ScenarioError) as err:
+        import_cityjson(stream)
+    assert err.value.field == f"bad.jsonl line 3.CityObjects.{key}.geometry"
+    lines = _as_sequence(docs["delft"])[:3]
+    lines[1]["vertices"][0] = [1, "2", 3]
+    stream.write_text("\n".join(json.dumps(line) for line in lines) + "\n")
+    with pytest.raises(ScenarioError) as err:
+        import_cityjson(stream)
+    assert err.value.field == "bad.jsonl line 2.vertices"
+
+
+# --- tiled copies: a big real city built at test time ----------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tiled(tmp_path_factory) -> dict:
+    from arm2air_opt.cities._tile import tile_cityjson
+
+    folder = tmp_path_factory.mktemp("tiles")
+    return {ext: tile_cityjson(shipped_city("rotterdam"), folder / f"r.{ext}", nx=3, ny=2, gap=10.0)
+            for ext in ("json", "jsonl")}
+
+
+def test_tiles_are_translated_copies_and_both_forms_import_alike(docs, imported, tiled):
+    one = imported["rotterdam"][0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CityJSONWarning)
+        doc, stream = import_cityjson(tiled["json"]), import_cityjson(tiled["jsonl"])
+    assert _same_but_source(doc, stream) and len(doc.buildings) == 6 * len(one.buildings)
+    assert len({b.name for b in doc.buildings}) == len(doc.buildings)
+    span = one.obstacles.aabb_max[:, :2].max(axis=0) - one.obstacles.aabb_min[:, :2].min(axis=0)
+    # the copy (i, j) of each building: its first copy moved by i, j steps of extent + gap
+    by_name = {b.name: b for b in doc.buildings}
+    for b in one.buildings:
+        base = by_name[f"{b.name}@0.0"].aabb[0]
+        for i, j in ((1, 0), (2, 1)):
+            moved = by_name[f"{b.name}@{i}.{j}"].aabb[0] - base
+            assert moved == pytest.approx([i * (span[0] + 10.0), j * (span[1] + 10.0), 0.0], abs=2e-3)
+    lines = tiled["jsonl"].read_text().splitlines()
+    assert json.loads(lines[0])["type"] == "CityJSON" and len(lines) == 1 + 6 * len(one.buildings)
+
+
+def test_a_crop_of_tiles_keeps_exactly_the_buildings_inside(tiled):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CityJSONWarning)
+        whole = import_cityjson(tiled["jsonl"])
+        ox, oy, _ = whole.provenance.origin
+        w, h = whole.workspace.size[:2]
+        rect = (ox + 0.3 * w, oy + 0.3 * h, ox + 0.7 * w, oy + 0.6 * h)
+        cropped = import_cityjson(tiled["jsonl"], crop=rect)
+    lo = whole.obstacles.aabb_min + np.array([ox, oy, 0.0])  # per part, source frame
+    hi = whole.obstacles.aabb_max + np.array([ox, oy, 0.0])
+    owner = whole.obstacles.building_of_part
+    b_lo = np.array([lo[owner == i].min(axis=0) for i in range(len(whole.buildings))])
+    b_hi = np.array([hi[owner == i].max(axis=0) for i in range(len(whole.buildings))])
+    meets = (b_lo[:, 0] <= rect[2]) & (b_hi[:, 0] >= rect[0]) & (b_lo[:, 1] <= rect[3]) & (b_hi[:, 1] >= rect[1])
+    assert 0 < meets.sum() < len(whole.buildings)
+    assert [b.name for b in cropped.buildings] == [b.name for b, m in zip(whole.buildings, meets) if m]

@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import _validate as v
-from .._errors import ScenarioError
+from .._errors import ScenarioError, within
 from ..scene._scenario import Scenario
-from ._site import site_options, site_scenario, spans_volume
+from ._site import meets, site_options, site_scenario, spans_volume
 
 __all__ = ["CityJSONWarning", "import_cityjson", "shipped_city"]
 
@@ -43,6 +43,7 @@ _VERSIONS = ("1.0", "1.1", "2.0")
 _DEPTH = {"MultiSurface": 3, "CompositeSurface": 3, "Solid": 4, "MultiSolid": 5, "CompositeSolid": 5}
 _SHIPPED = {"delft": "delft.json", "rotterdam": "rotterdam_subset.json", "denhaag": "DH_01_subs.city.json"}
 _WARN_IDS = 5
+_KINDS = ("Building", "BuildingPart")  # the obstacles
 
 Parts = list[tuple[str, np.ndarray]]  # (city object id, its vertices (k, 3)) per part
 
@@ -99,7 +100,7 @@ def import_cityjson(
     )
     wanted_lod = None if lod is None else _lod_value(lod, "lod")
 
-    raw, skipped = _read_buildings(path, wanted_lod)
+    raw, skipped = _read_buildings(path, wanted_lod, options.rect)
     raw, degenerate = _drop_degenerate(raw)
     skipped += degenerate
     if skipped:
@@ -109,6 +110,8 @@ def import_cityjson(
             CityJSONWarning,
             stacklevel=2,
         )
+    if not raw and options.rect is not None:
+        raise ScenarioError("crop", options.rect.tolist(), "keeps no building")
     if not raw:
         raise ScenarioError("CityObjects", path.name, "contains no Building or BuildingPart with a solid geometry")
     pieces = [(name, [p for _, p in parts]) for name, parts in raw]
@@ -118,12 +121,25 @@ def import_cityjson(
 # --- reading ------------------------------------------------------------------------------
 
 
-def _read_buildings(path: Path, lod: float | None) -> tuple[list[tuple[str, Parts]], list[str]]:
-    """The buildings' parts of a CityJSON file or a CityJSONSeq stream (see ``import_cityjson``)."""
+def _read_buildings(path: Path, lod: float | None, rect) -> tuple[list[tuple[str, Parts]], list[str]]:
+    """The buildings' parts of a CityJSON file or a CityJSONSeq stream (see ``import_cityjson``)
+    that meet the crop ``rect`` (all without one), cropped before any hull is computed.
+
+    A stream is read a line at a time, so memory holds only the buildings kept. A document
+    is parsed whole (JSON has no index to seek in); its vertices become one array at once."""
     if _is_sequence(path):
-        return _read_sequence(path, lod)
+        return _read_sequence(path, lod, rect)
     doc = _read_document(path)
-    return _building_parts(doc["CityObjects"], _vertices(doc), lod)
+    verts = _vertices(doc)
+    doc["vertices"] = None  # the parsed lists: the largest part of the document
+    return _cropped(*_building_parts(doc["CityObjects"], verts, lod), rect)
+
+
+def _cropped(raw: list[tuple[str, Parts]], skipped: list[str], rect) -> tuple[list[tuple[str, Parts]], list[str]]:
+    """The buildings that meet ``rect`` (the site layer's test, done here before the hulls)."""
+    if rect is None:
+        return raw, skipped
+    return [(name, parts) for name, parts in raw if meets([p for _, p in parts], rect)], skipped
 
 
 def _is_sequence(path: Path) -> bool:
@@ -142,24 +158,27 @@ def _is_sequence(path: Path) -> bool:
         return False
 
 
-def _read_sequence(path: Path, lod: float | None) -> tuple[list[tuple[str, Parts]], list[str]]:
+def _read_sequence(path: Path, lod: float | None, rect) -> tuple[list[tuple[str, Parts]], list[str]]:
     """A CityJSONSeq stream, one line at a time: the header's transform applies to every
-    feature, whose vertex indices refer to its own ``vertices``."""
+    feature, whose vertex indices refer to its own ``vertices``. Errors name the file and
+    line (``"delft.jsonl line 4.CityObjects.b1.geometry"``)."""
     raw, skipped = [], []
     with open(path, encoding="utf-8", errors="replace") as f:
-        header = _document(_line_json(f.readline(), path, 1), path, sequence=True)
+        with within(f"{path.name} line 1"):
+            header = _document(_line_json(f.readline(), path, 1), path, sequence=True)
         for number, line in enumerate(f, start=2):
             if not line.strip():
                 continue
             feature = _line_json(line, path, number)
-            where = f"line {number}"
+            where = f"{path.name} line {number}"
             if not isinstance(feature, dict) or feature.get("type") != "CityJSONFeature":
                 raise ScenarioError(where, feature, "must be a CityJSONFeature object")
             objects = feature.get("CityObjects")
             if not isinstance(objects, dict) or not all(isinstance(o, dict) for o in objects.values()):
-                raise ScenarioError(f"{where}: CityObjects", objects, "must be a JSON object of city objects")
-            verts = _vertices({"vertices": feature.get("vertices"), "transform": header.get("transform")})
-            parts, empty = _building_parts(objects, verts, lod)
+                raise ScenarioError(f"{where}.CityObjects", objects, "must be a JSON object of city objects")
+            with within(where):
+                verts = _vertices({"vertices": feature.get("vertices"), "transform": header.get("transform")})
+                parts, empty = _cropped(*_building_parts(objects, verts, lod), rect)
             raw += parts
             skipped += empty
     return raw, skipped
@@ -251,7 +270,7 @@ def _building_parts(
 ) -> tuple[list[tuple[str, Parts]], list[str]]:
     """(building id, parts) per Building (and per BuildingPart without a building above it),
     and the ids of buildings with no usable geometry at all."""
-    kinds = ("Building", "BuildingPart")
+    kinds = _KINDS
     children: dict[str, list[str]] = {k: list(o.get("children") or []) for k, o in objects.items()}
     for key, obj in objects.items():  # a part may name its parent without being listed as a child
         for parent in obj.get("parents") or []:

@@ -48,7 +48,7 @@ from ..scene._channel import ChannelModel
 from ..scene._geometry import Building, ConvexPolytope, ObstacleSet, segments_blocked
 from ..scene._scenario import CLEARANCE_PER_RANGE, Provenance, Scenario, Workspace
 
-__all__ = ["SiteOptions", "SourceBuilding", "site_options", "site_scenario", "spans_volume"]
+__all__ = ["SiteOptions", "SourceBuilding", "meets", "site_options", "site_scenario", "spans_volume"]
 
 _DEFAULT_Z_MIN_M = 3.0
 _MIN_CORRIDOR_M = 3.0
@@ -101,7 +101,7 @@ def site_scenario(buildings: list[SourceBuilding], options: SiteOptions, *, fami
         raise ScenarioError("buildings", source, "none to place in a scenario")
     rect = options.rect
     if rect is not None:
-        buildings = [(name, pieces) for name, pieces in buildings if _meets(pieces, rect)]
+        buildings = [(name, pieces) for name, pieces in buildings if meets(pieces, rect)]
         if not buildings:
             raise ScenarioError("crop", rect.tolist(), "keeps no building")
 
@@ -149,7 +149,7 @@ def _crop_rect(crop) -> np.ndarray | None:
     return rect
 
 
-def _meets(pieces: list[np.ndarray], rect: np.ndarray) -> bool:
+def meets(pieces: list[np.ndarray], rect: np.ndarray) -> bool:
     """Does the horizontal bounding box of the building meet the rectangle (closed)?"""
     pts = np.vstack(pieces)
     lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
