@@ -96,6 +96,20 @@ class ConvexPolytope:
         object.__setattr__(self, "vertices", kept)
         object.__setattr__(self, "_hull", hull)
 
+    @classmethod
+    def _from_facets(cls, vertices: np.ndarray, a: np.ndarray, b: np.ndarray) -> "ConvexPolytope":
+        """The polytope of hull ``vertices`` (sorted, read-only) whose facet planes ``(a, b)``
+        the caller has checked against them (the compact scenario file): no qhull until
+        ``volume`` or ``triangles`` is asked for."""
+        out = object.__new__(cls)
+        object.__setattr__(out, "vertices", vertices)
+        out.__dict__["halfspaces"] = (a, b)
+        return out
+
+    @cached_property
+    def _hull(self):
+        return ConvexHull(self.vertices)  # only for a polytope made by _from_facets
+
     @cached_property
     def halfspaces(self) -> tuple[np.ndarray, np.ndarray]:
         """``(A, b)``: one unit-norm row per distinct facet plane (qhull triangulates faces)."""

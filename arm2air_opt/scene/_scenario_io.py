@@ -12,6 +12,9 @@ Shape (SI units)::
                    | {"vertices": [[x, y, z], ..]}            # their convex hull
                    | {"parts": [{"box": ..} | {"vertices": ..}, ..]}],  # a non-convex building
      "provenance": {"family", "seed", "scale_h", "scale_v", "split", "attempt", "source", "origin"}}
+
+A name ending in ``.npz`` holds the compact form of the same scenario (``_scenario_pack``):
+this JSON without "buildings", and the buildings as flat arrays, for cities of thousands.
 """
 
 from __future__ import annotations
@@ -64,18 +67,33 @@ def scenario_to_json(scn: Scenario) -> str:
 
 
 def save_scenario(scn: Scenario, path: str | Path) -> Path:
+    """Write ``scn`` to ``path``: the readable JSON above, or the compact form where the
+    name ends in ``.npz`` (see ``_scenario_pack``: the same scenario, loaded many times faster)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".npz":
+        from ._scenario_pack import save_packed
+
+        return save_packed(scn, path)
     path.write_text(scenario_to_json(scn), encoding="utf-8")
     return path
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario file. Malformed content raises :class:`ScenarioError`."""
-    return scenario_from_dict(read_json(path))
+    """Read a scenario file, readable or compact (a zip archive, whatever its name).
+    Malformed content raises :class:`ScenarioError`."""
+    from ._scenario_pack import is_packed, load_packed
+
+    return load_packed(path) if is_packed(path) else scenario_from_dict(read_json(path))
 
 
 def scenario_from_dict(data: object) -> Scenario:
+    return _scenario(data)
+
+
+def _scenario(data: object, buildings=None) -> Scenario:
+    """The Scenario of a file's JSON form; ``buildings`` given (the compact file's, already
+    built) stands for the form's "buildings" list."""
     d = _mapping(data, "", required=_REQUIRED, optional=_OPTIONAL)
     if "format" in d and d["format"] != FORMAT:
         raise ScenarioError("format", d["format"], f"unsupported; expected {FORMAT!r}")
@@ -88,12 +106,14 @@ def scenario_from_dict(data: object) -> Scenario:
     ch = _mapping(d["channel"], "channel", required=channel_names)
     with within("channel"):
         channel = ChannelModel(**ch)
-    raw_buildings = d["buildings"]
-    if not isinstance(raw_buildings, list):
-        raise ScenarioError("buildings", raw_buildings, "must be a list")
-    if len(raw_buildings) > MAX_BUILDINGS:  # before building any of them
-        raise ScenarioError("buildings", f"{len(raw_buildings):,} buildings", f"at most {MAX_BUILDINGS:,} are allowed")
-    buildings = tuple(_building_from_dict(b, f"buildings[{i}]") for i, b in enumerate(raw_buildings))
+    if buildings is None:
+        raw_buildings = d["buildings"]
+        if not isinstance(raw_buildings, list):
+            raise ScenarioError("buildings", raw_buildings, "must be a list")
+        if len(raw_buildings) > MAX_BUILDINGS:  # before building any of them
+            raise ScenarioError("buildings", f"{len(raw_buildings):,} buildings",
+                                f"at most {MAX_BUILDINGS:,} are allowed")
+        buildings = tuple(_building_from_dict(b, f"buildings[{i}]") for i, b in enumerate(raw_buildings))
     prov_names = tuple(f.name for f in fields(Provenance))
     prov = _mapping(d.get("provenance", {}), "provenance", optional=prov_names)
     provenance = Provenance(**prov)
