@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -99,7 +101,8 @@ def _parser() -> argparse.ArgumentParser:
     so.add_argument("--seed", type=int, default=0, help="seed of the methods that sample (default %(default)s)")
     so.add_argument("--backend", choices=BACKENDS, help="mixed-integer backend: of micp (default scip) and of "
                     "arm2air's topology search (default highs)")
-    so.add_argument("--time-limit", type=float, default=30.0, help="seconds for the whole solve (default %(default)s)")
+    so.add_argument("--time-limit", type=float, default=30.0,
+                    help="seconds for reading the scenario and the solve (default %(default)s)")
     so.add_argument("--out", type=Path, required=True, help="Result JSON to write")
     so.add_argument("--verbose", action="store_true", help="show the solvers' own output and log lines on stderr")
     so.set_defaults(run=_solve)
@@ -216,22 +219,32 @@ def _solve(args) -> int:
 
     check_time_limit(args.time_limit, "--time-limit")
     _check_out(args.out)  # before the solve, not after it
+    if args.warm is None and args.method in _DEFAULT_START_METHODS:
+        # The default start's first load (imports, seconds) is the process's start-up, as the
+        # other imports are; --time-limit is then the files' reading and the solve's.
+        from .refine._warmstart import default_warm_start
+
+        default_warm_start()
+    start = time.perf_counter()
     scn = load_scenario(args.scenario)
     warm = None if args.warm is None else ChainStart(_read_chain(args.warm, scn), name=args.warm.stem)
     prior = None if args.prior is None else _read_chain(args.prior, scn)
+    load_s = time.perf_counter() - start
     if args.verbose:  # the backends show their output when the package logger is at DEBUG
         import logging
 
         logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
         logging.getLogger("arm2air_opt").setLevel(logging.DEBUG)
-    if warm is None and args.method in _DEFAULT_START_METHODS:
-        # The default start's first load (imports, seconds) is the process's start-up, as the
-        # other imports are; --time-limit is then the solve's own.
-        from .refine._warmstart import default_warm_start
-
-        default_warm_start()
-    result = solve(scn, prior=prior, warm_start=warm, method=args.method, backend=args.backend,
-                   time_limit=args.time_limit, rng=args.seed)
+    if load_s >= args.time_limit:
+        result = Result(args.method, Status.TIMEOUT, None, None, {"load": load_s, "total": load_s},
+                        message=f"the time limit of {args.time_limit:g} s ran out while reading the files "
+                                f"({load_s:.3f} s)")
+    else:
+        result = solve(scn, prior=prior, warm_start=warm, method=args.method, backend=args.backend,
+                       time_limit=args.time_limit - load_s, rng=args.seed)
+        timings = {"load": load_s, **result.timings_s}
+        timings["total"] = time.perf_counter() - start  # reading and solving: what --time-limit bounds
+        result = replace(result, timings_s=timings)
     result.to_json(args.out)
     m = result.metrics
     summary = "" if m is None else (f", C_bot {m.c_bot_bps / 1e6:.3f} Mbit/s, D_max {m.d_max_m:.3f} m, "

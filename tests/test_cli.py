@@ -91,3 +91,17 @@ def test_errors_are_one_line_with_exit_status_2(tmp_path, downtown7, args, needl
 def test_help(command, tmp_path):
     done = run(command, "--help", cwd=tmp_path)
     assert done.returncode == 0 and "usage:" in done.stdout
+
+
+def test_solve_times_the_reading_of_the_scenario_within_its_limit(downtown7):
+    scn = ao.load_scenario(downtown7 / "s.json")
+    ao.save_scenario(scn, downtown7 / "s.npz")  # the compact form solves like the readable one
+    done = run("solve", "s.npz", "--out", "r.json", "--method", "micp", "--time-limit", 30, cwd=downtown7)
+    assert done.returncode == 0, done.stderr
+    res = ao.Result.from_json((downtown7 / "r.json").read_text())
+    assert 0 < res.timings_s["load"] < res.timings_s["total"] <= 30
+    assert res.timings_s["total"] >= res.timings_s["load"] + res.timings_s.get("corridors", 0.0)
+    done = run("solve", "s.json", "--out", "late.json", "--method", "micp", "--time-limit", 1e-6, cwd=downtown7)
+    late = ao.Result.from_json((downtown7 / "late.json").read_text())
+    assert done.returncode == 1 and late.status == ao.Status.TIMEOUT
+    assert "while reading the files" in late.message and late.timings_s["total"] == late.timings_s["load"]
