@@ -242,3 +242,48 @@ def test_animation_plays_in_chromium(city, tmp_path):
     assert changed.sum() > 200  # the chain moved from the first stage to the second
     ys, xs = np.nonzero(changed)
     assert ys.min() > 50 and ys.max() < 718  # ... around the chain, not the whole page
+
+
+# ----------------------------------------------------------------------------- big cities
+
+
+def _grid_city(nx: int, ny: int) -> ao.Scenario:
+    """nx * ny box blocks of 6 m on a 10 m grid (streets of 4 m), the endpoints in two streets."""
+    blocks = tuple(ao.Building.box([10.0 * i + 2, 10.0 * j + 2, 0.0], [10.0 * i + 8, 10.0 * j + 8, 4.0 + (i + j) % 9])
+                   for i in range(nx) for j in range(ny))
+    return ao.Scenario(gateway=[10.0, 10.0 * (ny // 2), 15.0], target=[60.0, 10.0 * (ny // 2), 15.0],
+                       buildings=blocks, workspace=ao.Workspace([0, 0, 0], [10.0 * nx, 10.0 * ny, 20.0], 14.0, 16.0),
+                       relays=4, r_max=13.5, d_safe=1.5)
+
+
+def test_a_big_city_is_merged_and_coarse_beyond_the_chains_reach(tmp_path):
+    from arm2air_opt.viz._view_city import NAMED_MAX
+
+    big = _grid_city(60, 25)
+    assert len(big.buildings) > NAMED_MAX
+    chain = ao.straight_chain(big)
+    names = _paths(ao.view(big, {"straight": chain}))
+    named = set(re.findall(r"/city/b(\d+) ", names))
+    # every building near the chain (within r_max of its box) is drawn in full and named
+    lo, hi = chain.min(axis=0) - big.r_max, chain.max(axis=0) + big.r_max
+    near = {i for i, b in enumerate(big.buildings)
+            if np.all(b.aabb[0][:2] <= hi[:2]) and np.all(b.aabb[1][:2] >= lo[:2])}
+    assert near and near <= {int(i) for i in named}
+    # the rest as boxes in a few merged meshes, every building drawn once
+    merged = [int(n) for n in re.findall(r"/city/beyond reach \(boxes\)/(\d+) buildings", names)]
+    assert 0 < len(merged) <= 8 and len(named) + sum(merged) == len(big.buildings)
+    small = _grid_city(30, 25)  # a city of the same blocks at most NAMED_MAX: each one named
+    assert len(set(re.findall(r"/city/b(\d+) ", _paths(ao.view(small, {}))))) == len(small.buildings)
+
+
+def test_merged_buildings_keep_their_shape():
+    from arm2air_opt.viz._view_city import box_shells, face_shells
+
+    b = ao.Building((ao.Box([0, 0, 0], [2, 3, 4]), ao.ConvexPolytope([[5, 0, 0], [7, 0, 0], [6, 2, 0], [6, 1, 3]])))
+    verts, tris = box_shells(np.array([[0.0, 0, 0]]), np.array([[2.0, 3, 4]]))
+    assert tris.shape == (10, 3) and verts[tris].min(axis=(0, 1)).tolist() == [0, 0, 0]
+    area = 0.5 * np.linalg.norm(np.cross(verts[tris[:, 1]] - verts[tris[:, 0]], verts[tris[:, 2]] - verts[tris[:, 0]]),
+                                axis=1).sum()
+    assert area == pytest.approx(2 * 3 + 2 * (2 * 4 + 3 * 4))  # the box's surface without its bottom
+    verts, tris, faces = face_shells([b])
+    assert len(faces) == 5 + 3 and verts[tris].reshape(-1, 3).max(axis=0).tolist() == [7, 3, 4]

@@ -9,7 +9,9 @@ What is drawn (the scene tree, "Open Controls" in the page, names every object w
 numbers; a checkbox hides it):
 
 - ``city``: each building as a flat-shaded mesh of its convex parts, grey, darker with
-  height (the palette of :func:`plot_scenario`), with dark outlines, on a light ground;
+  height (the palette of :func:`plot_scenario`), with dark outlines, on a light ground; in a
+  city of more than ``NAMED_MAX`` buildings, merged meshes within the chains' reach and
+  bounding boxes beyond it (``_view_city``), so that the file stays small;
 - ``corridor``: the altitude corridor ``[z_min, z_max]`` as a translucent slab over the
   workspace, and the workspace box as thin lines;
 - ``endpoints``: the gateway (a cube) and the target (an octahedron) on poles;
@@ -39,7 +41,8 @@ from .._errors import ChainError, InputError, within
 from ..scene._metrics import Metrics, as_chain, evaluate
 from ..scene._result import Result
 from ..scene._scenario import Scenario
-from ._plotting import _CORRIDOR_COLOR, _PALETTE, BLOCKED_COLOR, _faces
+from ._plotting import _CORRIDOR_COLOR, _PALETTE, BLOCKED_COLOR
+from ._view_city import _seg, draw_buildings
 
 __all__ = ["view", "ENDPOINT_TOL_M"]
 
@@ -52,7 +55,6 @@ _EDGE = (0.22, 0.22, 0.22)
 _WORKSPACE_EDGE = (0.55, 0.55, 0.55)
 _ENDPOINT = (0.08, 0.08, 0.08)
 _POLE = (0.45, 0.45, 0.45)
-_GREYS = (0.30, 0.70)  # the Greys colormap range: lowest to tallest building
 _CORRIDOR_ALPHA = 0.08
 _ELEVATION_DEG = 58.0
 _AMBIENT, _SUN, _SUN_FROM = 0.9, 2.0, (-3.0, -5.0, 10.0)
@@ -96,7 +98,7 @@ def view(scenario: Scenario, results=None, out=None, *, animate=None) -> str:
     scene = _Scene(_new_meshcat(), scenario)
     try:
         scene.setup()
-        scene.city()
+        scene.city([m.chain for _, _, m in evaluated.values()] + [m.chain for _, m in stage_metrics])
         scene.corridor()
         scene.endpoints()
         scene.capacity_scale(scale)
@@ -220,11 +222,6 @@ def _rgb(hex_color: str) -> tuple[float, float, float]:
     return tuple(int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4))
 
 
-def _seg(text: str) -> str:
-    """A name usable as one Meshcat path segment ("/" separates segments)."""
-    return " ".join(str(text).replace("/", "|").split())
-
-
 def _summary(m: Metrics, status: str | None = None) -> str:
     """E.g. ``"optimal, C_bot 4.23 Mbps, D_max 9.46 m, delay 19.8 ms, length 72.7 m"``: the
     method's status (when known), the verifier's verdict where it adds to it, the metrics."""
@@ -329,41 +326,24 @@ class _Scene:
                                                math.cos(elevation) * math.sin(azimuth), math.sin(elevation)])
         mc.SetCameraPose(eye, centre)
 
-    def city(self) -> None:
-        from matplotlib import colormaps
-
-        scn, ws = self.scn, self.scn.workspace
-        tops = [float(b.aabb[1][2]) for b in scn.buildings]
-        lo, hi = float(ws.min[2]), max(max(tops, default=float(ws.max[2])), float(ws.min[2]) + 1.0)
-        greys = colormaps["Greys"]
-        edge_a, edge_b = [], []
-        for i, bld in enumerate(scn.buildings):
-            top = tops[i]
-            shade = _GREYS[0] + (_GREYS[1] - _GREYS[0]) * (top - lo) / (hi - lo)
-            verts, tris = [], []
-            for part in bld.parts:
-                for face in _faces(part):
-                    base = sum(len(v) for v in verts)
-                    verts.append(face)
-                    tris += [(base, base + j, base + j + 1) for j in range(1, len(face) - 1)]
-                    edge_a.append(face)
-                    edge_b.append(np.roll(face, -1, axis=0))
-            if not verts:
-                continue
-            name = f"b{i:03d}" + (f" {bld.name}" if bld.name and bld.name != f"b{i}" else "")
-            parts = f", {len(bld.parts)} parts" if len(bld.parts) > 1 else ""
-            self.mc.SetTriangleMesh(f"/city/{_seg(name)} (top {top:.1f} m{parts})",
-                                    np.asfortranarray(np.vstack(verts).T),
-                                    np.asfortranarray(np.array(tris, dtype=np.int32).T),
-                                    self._rgba(greys(shade)[:3]))
-        if edge_a:
-            self._segments("/city/outlines", np.vstack(edge_a), np.vstack(edge_b), _EDGE)
+    def city(self, chains: list[np.ndarray]) -> None:
+        draw_buildings(self, chains)
         from pydrake.geometry import Box as DrakeBox
 
+        ws = self.scn.workspace
         size = ws.size
         thick = 0.004 * self.extent
         self._put("/city/ground", DrakeBox(size[0] * 1.04, size[1] * 1.04, thick), _GROUND,
                   [*(ws.min[:2] + ws.max[:2]) / 2, ws.min[2] - thick / 2 - 1e-3 * self.extent])
+
+    def _mesh(self, path: str, verts: np.ndarray, tris: np.ndarray, rgba) -> None:
+        if len(tris):
+            self.mc.SetTriangleMesh(path, np.asfortranarray(verts.T), np.asfortranarray(tris.T), rgba)
+
+    def _outlines(self, faces: list[np.ndarray]) -> None:
+        if faces:
+            self._segments("/city/outlines", np.vstack(faces), np.vstack([np.roll(f, -1, axis=0) for f in faces]),
+                           _EDGE)
 
     def corridor(self) -> None:
         from pydrake.geometry import Box as DrakeBox
