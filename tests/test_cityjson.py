@@ -579,3 +579,20 @@ def test_a_crop_of_tiles_keeps_exactly_the_buildings_inside(tiled):
     meets = (b_lo[:, 0] <= rect[2]) & (b_hi[:, 0] >= rect[0]) & (b_lo[:, 1] <= rect[3]) & (b_hi[:, 1] >= rect[1])
     assert 0 < meets.sum() < len(whole.buildings)
     assert [b.name for b in cropped.buildings] == [b.name for b, m in zip(whole.buildings, meets) if m]
+
+
+def test_the_endpoint_search_in_windows_finds_the_whole_grids_pair(imported, tiled):
+    from arm2air_opt.cities._site import _choose_endpoints
+    from arm2air_opt.scene._scenario import CLEARANCE_PER_RANGE
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CityJSONWarning)
+        cities = [scn for scn, _ in imported.values()] + [import_cityjson(tiled["jsonl"], relays=r) for r in (3, 12)]
+    for scn in cities:
+        for relays in (2, scn.relays, 20):
+            keep = max(scn.d_safe, CLEARANCE_PER_RANGE * scn.r_max)
+            args = (scn.workspace, scn.obstacles, relays, scn.r_max, keep)
+            whole = _choose_endpoints(*args, windows=())
+            for windows in ((3, 7, 15), (1,), (2, 5)):
+                found = _choose_endpoints(*args, windows=windows)
+                assert np.array_equal(found[0], whole[0]) and np.array_equal(found[1], whole[1])

@@ -55,6 +55,7 @@ _MIN_CORRIDOR_M = 3.0
 _TOP_MARGIN_M = 5.0
 _SEARCH_STEPS = 41  # grid values per axis of the endpoint search (odd: includes offset 0)
 _PAIRS_PER_TEST = 4096  # endpoint pairs tested at once for a blocked straight line
+_WINDOWS = (3, 7, 15)  # offsets per axis of the endpoint search's first windows (then all 41)
 
 SourceBuilding = tuple[str, list[np.ndarray]]  # (name, vertices (k, 3) of each convex piece), source metres
 
@@ -167,13 +168,18 @@ def _altitude(altitude, tops: np.ndarray) -> tuple[float, float]:
 # --- endpoints --------------------------------------------------------------------------------
 
 
-def _choose_endpoints(ws: Workspace, obstacles: ObstacleSet, relays: int, r_max: float, keep_m: float):
+def _choose_endpoints(ws: Workspace, obstacles: ObstacleSet, relays: int, r_max: float, keep_m: float,
+                      windows: tuple[int, ...] = _WINDOWS):
     """A deterministic (gateway, target) pair at least ``keep_m`` from every building;
     blocked if possible.
 
     Both points move together along the longer axis ``u`` (offset ``du``) and each on its own
     across it (``dw_g``, ``dw_t``, at most half the separation apart); pairs with the least
-    total offset come first.
+    total offset come first (ties in grid order). The grid is searched in growing windows of
+    the ``k`` offsets nearest 0 per axis (``windows``, then the whole grid): a blocked pair of
+    total offset below every offset left out of the window is the whole grid's first, so the
+    answer is the same as one search of the grid, at the cost of the points near the centre
+    (the clearance test costs points x building parts: most of a big city's import).
     """
     size = ws.size[:2]
     u = int(np.argmax(size))
@@ -183,29 +189,41 @@ def _choose_endpoints(ws: Workspace, obstacles: ObstacleSet, relays: int, r_max:
     reach_w = size[w] / 2 - min(keep_m, 0.25 * size[w])
     du = np.linspace(-reach_u, reach_u, _SEARCH_STEPS)
     dw = np.linspace(-reach_w, reach_w, _SEARCH_STEPS)
+    near_u, near_w = np.argsort(np.abs(du), kind="stable"), np.argsort(np.abs(dw), kind="stable")
 
-    def grid(shift_u: float, z: float) -> np.ndarray:  # (steps, steps, 3): [i_u, i_w]
-        pts = np.empty((len(du), len(dw), 3))
-        pts[..., u] = (ws.min[u] + ws.max[u]) / 2 + shift_u + du[:, None]
-        pts[..., w] = (ws.min[w] + ws.max[w]) / 2 + dw[None, :]
+    def grid(iu: np.ndarray, iw: np.ndarray, shift_u: float, z: float) -> np.ndarray:  # (len iu, len iw, 3)
+        pts = np.empty((len(iu), len(iw), 3))
+        pts[..., u] = (ws.min[u] + ws.max[u]) / 2 + shift_u + du[iu][:, None]
+        pts[..., w] = (ws.min[w] + ws.max[w]) / 2 + dw[iw][None, :]
         pts[..., 2] = z
         return pts
 
-    g = grid(-sep / 2, ws.z_min)
-    t = grid(sep / 2, (ws.z_min + ws.z_max) / 2)
-    g_ok = (obstacles.building_containing(g.reshape(-1, 3), grow=keep_m) < 0).reshape(g.shape[:2])
-    t_ok = (obstacles.building_containing(t.reshape(-1, 3), grow=keep_m) < 0).reshape(t.shape[:2])
-    ok = g_ok[:, :, None] & t_ok[:, None, :] & (np.abs(dw[:, None] - dw[None, :]) <= sep / 2)[None]
-    i_u, i_g, i_t = np.nonzero(ok)
-    if len(i_u) == 0:
+    best = None
+    for k in [*(k for k in windows if k < _SEARCH_STEPS), _SEARCH_STEPS]:
+        iu, iw = np.sort(near_u[:k]), np.sort(near_w[:k])  # grid order inside the window
+        left_out = min(np.abs(du[near_u[k]]) if k < len(du) else np.inf,
+                       np.abs(dw[near_w[k]]) if k < len(dw) else np.inf)
+        g = grid(iu, iw, -sep / 2, ws.z_min)
+        t = grid(iu, iw, sep / 2, (ws.z_min + ws.z_max) / 2)
+        g_ok = (obstacles.building_containing(g.reshape(-1, 3), grow=keep_m) < 0).reshape(g.shape[:2])
+        t_ok = (obstacles.building_containing(t.reshape(-1, 3), grow=keep_m) < 0).reshape(t.shape[:2])
+        ok = g_ok[:, :, None] & t_ok[:, None, :] & (np.abs(dw[iw][:, None] - dw[iw][None, :]) <= sep / 2)[None]
+        i_u, i_g, i_t = np.nonzero(ok)
+        if len(i_u) == 0:
+            continue
+        cost = du[iu][i_u] ** 2 + dw[iw][i_g] ** 2 + dw[iw][i_t] ** 2
+        order = np.argsort(cost, kind="stable")
+        starts, ends = g[i_u[order], i_g[order]], t[i_u[order], i_t[order]]
+        best = (starts[0], ends[0])
+        # only pairs that no pair outside the window can precede (ties included: strictly below)
+        sure = int(np.searchsorted(cost[order], left_out ** 2, side="left"))
+        for lo in range(0, sure, _PAIRS_PER_TEST):  # the first blocked pair, if any
+            chunk = slice(lo, min(lo + _PAIRS_PER_TEST, sure))
+            blocked, _ = segments_blocked(starts[chunk], ends[chunk], obstacles)
+            if len(blocked):
+                return starts[lo + blocked.min()], ends[lo + blocked.min()]
+    if best is None:
         raise ScenarioError(
             "gateway", None, "found no gateway/target pair clear of the buildings; give them explicitly"
         )
-    order = np.argsort(du[i_u] ** 2 + dw[i_g] ** 2 + dw[i_t] ** 2, kind="stable")
-    starts, ends = g[i_u[order], i_g[order]], t[i_u[order], i_t[order]]
-    for lo in range(0, len(order), _PAIRS_PER_TEST):  # the first blocked pair, if any
-        chunk = slice(lo, lo + _PAIRS_PER_TEST)
-        blocked, _ = segments_blocked(starts[chunk], ends[chunk], obstacles)
-        if len(blocked):
-            return starts[lo + blocked.min()], ends[lo + blocked.min()]
-    return starts[0], ends[0]
+    return best
