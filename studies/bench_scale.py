@@ -1,7 +1,7 @@
 """How the default solve scales: generated downtown cities grown with their area (30 to ~500
 buildings, the relay count growing with them), and the relay count at the default size.
 
-    python -m studies.bench_scale [--quick] [--seeds 2] [--time-limit 30] [--seed 0]
+    python -m studies.bench_scale [--quick] [--seeds 2] [--time-limit 30] [--seed 0] [--no-real]
 
 Each city is a fresh draw (seeds from ``FRESH_SEED_RANGE``) solved once by ``solve(scn,
 time_limit=...)``, the default method. One line per city: buildings, relays, the free-space
@@ -10,6 +10,9 @@ and its region count and measured coverage, the corridor build time, the solve's
 its stages (``timings_s``, those of 50 ms or more), status (and the stage the time ran out in),
 the bottleneck capacity, the longest hop over the straight-line bound, and the process's peak
 resident memory so far (``ru_maxrss``: cities run smallest first, so a rise is the city's own).
+
+Then the real cities (``studies._real_cities``): tiled copies of the shipped Delft model,
+2,560 and 19,360 buildings (``--quick``: the first), import to solve, one child process each.
 
 Runtime (2 shared cores): ``--quick`` (one seed, 30 to 252 buildings, 7 and 15 relays) 40 s;
 the default (two seeds of every setting) 4 min, most of it the cities of 170 to 500 buildings
@@ -27,6 +30,7 @@ import arm2air_opt as ao
 from arm2air_opt.corridors import free_space_corridors
 
 from ._fresh import fresh_maps
+from ._real_cities import real_city_lines
 
 # (scale_h, buildings, relays): the area grows with scale_h^2, heights with scale_h / 1.5
 GROWN = ((1.0, 30, 10), (1.5, 96, 14), (2.0, 170, 18), (2.5, 252, 21), (3.0, 496, 28))
@@ -67,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=2, help="fresh draws per setting (default 2; --quick: 1)")
     ap.add_argument("--time-limit", type=float, default=30.0, help="seconds per solve (default 30)")
     ap.add_argument("--seed", type=int, default=0, help="draws the maps' seeds (default 0)")
+    ap.add_argument("--no-real", action="store_true", help="leave out the real (tiled Delft) cities")
     args = ap.parse_args(argv)
     seeds = 1 if args.quick else args.seeds
     if seeds < 1:
@@ -75,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     for k, (name, generate) in enumerate(_settings(args.quick)):
         for scn in fresh_maps(seeds, args.seed + k, families=("downtown",), **generate):
             print(_line(name, scn, args.time_limit), flush=True)
+    if not args.no_real:
+        real_city_lines(args.time_limit, quick=args.quick)  # prints its lines as they come
     return 0
 
 
