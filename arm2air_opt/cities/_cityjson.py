@@ -27,6 +27,7 @@ from __future__ import annotations
 import importlib.resources
 import json
 import warnings
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -166,6 +167,7 @@ def _read_sequence(path: Path, lod: float | None, rect) -> tuple[list[tuple[str,
     with open(path, encoding="utf-8", errors="replace") as f:
         with within(f"{path.name} line 1"):
             header = _document(_line_json(f.readline(), path, 1), path, sequence=True)
+            transform = _transform(header)
         for number, line in enumerate(f, start=2):
             if not line.strip():
                 continue
@@ -177,7 +179,7 @@ def _read_sequence(path: Path, lod: float | None, rect) -> tuple[list[tuple[str,
             if not isinstance(objects, dict) or not all(isinstance(o, dict) for o in objects.values()):
                 raise ScenarioError(f"{where}.CityObjects", objects, "must be a JSON object of city objects")
             with within(where):
-                verts = _vertices({"vertices": feature.get("vertices"), "transform": header.get("transform")})
+                verts = _vertices({"vertices": feature.get("vertices")}, transform)
                 parts, empty = _cropped(*_building_parts(objects, verts, lod), rect)
             raw += parts
             skipped += empty
@@ -214,17 +216,21 @@ def _document(doc, path: Path, *, sequence: bool = False) -> dict:
     return doc
 
 
-def _vertices(doc: dict) -> np.ndarray:
-    """Real coordinates (V, 3) in the source CRS: ``int * scale + translate``, or as given."""
+def _vertices(doc: dict, transform=None) -> np.ndarray:
+    """Real coordinates (V, 3) in the source CRS: ``int * scale + translate``, or as given;
+    ``transform``: the document's, already checked by :func:`_transform` (a stream's header)."""
     verts = v.array(doc["vertices"], "vertices", (None, 3))
+    scale, translate = _transform(doc) if transform is None else transform
+    return verts if scale is None else verts * scale + translate
+
+
+def _transform(doc: dict) -> tuple[np.ndarray | None, np.ndarray | None]:
     transform = doc.get("transform")
     if transform is None:
-        return verts
+        return None, None
     if not isinstance(transform, dict):
         raise ScenarioError("transform", transform, "must be a JSON object")
-    scale = v.vec3(transform.get("scale"), "transform.scale")
-    translate = v.vec3(transform.get("translate"), "transform.translate")
-    return verts * scale + translate
+    return v.vec3(transform.get("scale"), "transform.scale"), v.vec3(transform.get("translate"), "transform.translate")
 
 
 def _lod_value(lod: object, field: str) -> float:
@@ -253,11 +259,11 @@ def _choose_geometry(obj: dict, lod: float | None) -> dict | None:
 def _indices(boundaries: object, depth: int, n_vertices: int, where: str) -> np.ndarray:
     """The distinct vertex indices of ``boundaries``, nested ``depth`` lists deep."""
     level = [boundaries]
-    for _ in range(depth):
-        if not all(isinstance(item, list) for item in level):
+    for _ in range(depth):  # type sets and chain: C speed, most of a big stream's reading otherwise
+        if set(map(type, level)) - {list}:
             raise ScenarioError(where, boundaries, f"boundaries must nest {depth} lists deep for this type")
-        level = [x for item in level for x in item]
-    if not all(isinstance(i, int) and not isinstance(i, bool) for i in level):
+        level = list(chain.from_iterable(level))
+    if set(map(type, level)) - {int}:  # exactly int: True is not an index
         raise ScenarioError(where, boundaries, "boundaries must end in integer vertex indices")
     idx = np.unique(np.array(level, dtype=np.int64))
     if len(idx) and (idx[0] < 0 or idx[-1] >= n_vertices):
