@@ -63,8 +63,11 @@ def test_a_real_city_loads_without_qhull_and_equal(delft, tmp_path):
     trusted = [p for p in polytopes if "_hull" not in p.__dict__]  # qhull not run for these (yet)
     assert len(trusted) >= 0.95 * len(polytopes)
     _same_parts(packed, delft)
-    tri = trusted[0].triangles  # the hull comes when asked for, and is the same polytope
-    assert np.all(tri.reshape(-1, 3) @ trusted[0].halfspaces[0].T <= trusted[0].halfspaces[1] + 1e-9)
+    with_surface = [p for p in trusted if "triangles" in p.__dict__]  # read, not computed
+    assert len(with_surface) == len(trusted)
+    originals = [p for b in delft.buildings for p in b.parts if isinstance(p, ao.ConvexPolytope)]
+    for p, q in zip(polytopes, originals):
+        assert np.array_equal(p.triangles, q.triangles)
 
 
 def test_any_name_loads_by_content(tmp_path):
@@ -139,3 +142,29 @@ def test_a_broken_archive_names_the_file(tmp_path):
     with pytest.raises(ao.ScenarioError) as err:
         ao.load_scenario(path)
     assert err.value.field == "file" and "s.npz" in str(err.value)
+
+
+def _surface_area(part) -> float:
+    tri = part.triangles
+    return 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
+
+
+@pytest.mark.parametrize("damage", ["flip", "drop", "repeat", "off"])
+def test_triangles_that_are_not_the_surface_are_recomputed(damage, tmp_path):
+    scn = _mixed()
+    arrays = _arrays(scn, tmp_path)
+    tri, starts = arrays["triangles"].copy(), arrays["tri_start"].copy()
+    if damage == "flip":  # one triangle facing in
+        tri[0] = tri[0][[0, 2, 1]]
+    elif damage == "repeat":  # one triangle twice, another gone
+        tri[1] = tri[0]
+    elif damage == "off":  # a corner moved to another vertex: off its facet
+        tri[0, 0] = (tri[0, 0] + 1) % 4
+    else:  # a triangle missing
+        tri = tri[1:]
+        starts[1:] = np.maximum(starts[1:] - 1, 0)
+    again = ao.load_scenario(_write(tmp_path, dict(arrays, triangles=tri, tri_start=starts)))
+    first = next(p for b in again.buildings for p in b.parts if isinstance(p, ao.ConvexPolytope))
+    assert "triangles" not in first.__dict__  # not trusted: qhull when asked for
+    original = next(p for b in scn.buildings for p in b.parts if isinstance(p, ao.ConvexPolytope))
+    assert _surface_area(first) == pytest.approx(_surface_area(original), rel=1e-12)

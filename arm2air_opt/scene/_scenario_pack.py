@@ -12,6 +12,8 @@ Arrays::
     vertices       (V, 3) a box's rows min and max; a polytope's hull vertices
     plane_start    (P+1,) where each part's facet planes begin in ``planes`` (a box has none)
     planes         (F, 4) rows [a_x, a_y, a_z, b] of a polytope's facets a . x <= b
+    tri_start      (P+1,) where each part's surface triangles begin in ``triangles``
+    triangles      (T, 3) a polytope's outward surface triangles, as indices of its own vertex rows
 
 Why it is fast: the readable file builds every polytope with qhull, a Python call per part
 (about 0.1 ms each, most of its load time). Here each polytope's facet planes come with its
@@ -20,6 +22,11 @@ every plane through at least 3 vertices, every vertex on at least 3 planes, and 
 V - E + F = 2 with E half the planes' vertex counts, which fails when a facet is missing or
 repeated. A polytope whose planes fail the check is rebuilt from its vertices by qhull, as
 the readable file is: the vertices define it, the planes only spare the computation.
+
+The surface triangles (what the obstacle point cloud and the figures draw) spare the hull the
+same way, where they check out too: 2V - 4 of them, each on one of the part's facet planes and
+facing out, and each directed edge once with its reverse, a closed surface that covers the
+hull's boundary once. Otherwise ``triangles`` is computed by qhull when first asked for.
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ _ARRAYS = {  # name: (dtype kinds, number of dimensions, columns)
     "format": ("U", 0, None), "header": ("U", 0, None), "names": ("U", 1, None),
     "part_building": ("iu", 1, None), "part_kind": ("iu", 1, None), "vertex_start": ("iu", 1, None),
     "vertices": ("f", 2, 3), "plane_start": ("iu", 1, None), "planes": ("f", 2, 4),
+    "tri_start": ("iu", 1, None), "triangles": ("iu", 2, 3),
 }
 _ON_PLANE_RTOL = 1e-8  # a vertex on a plane: within this times (1 + its part's largest |coordinate|)
 _PAIRS_PER_CHUNK = 2_000_000  # (vertex, plane) pairs checked at once: temporaries of ~100 MB
@@ -65,6 +73,7 @@ def save_packed(scn: Scenario, path) -> Path:
     planes = [np.hstack([p.halfspaces[0], p.halfspaces[1][:, None]]) for _, p in parts
               if isinstance(p, ConvexPolytope)]
     n_planes = [len(p.halfspaces[1]) if isinstance(p, ConvexPolytope) else 0 for _, p in parts]
+    tris = [_local_triangles(p) for _, p in parts]
     arrays = {
         "format": np.array(FORMAT), "header": np.array(json.dumps(header)),
         "names": np.array([b.name for b in scn.buildings], dtype=str),
@@ -74,11 +83,25 @@ def save_packed(scn: Scenario, path) -> Path:
         "vertices": np.vstack(rows) if rows else np.zeros((0, 3)),
         "plane_start": np.concatenate([[0], np.cumsum(n_planes)]).astype(np.int64),
         "planes": np.vstack(planes) if planes else np.zeros((0, 4)),
+        "tri_start": np.concatenate([[0], np.cumsum([len(t) for t in tris])]).astype(np.int64),
+        "triangles": np.vstack(tris).astype(np.int32) if tris else np.zeros((0, 3), np.int32),
     }
     path = Path(path)
     with open(path, "wb") as f:  # a file object: np.savez would append ".npz" to a bare name
         np.savez(f, **arrays)
     return path
+
+
+def _local_triangles(part) -> np.ndarray:
+    """A polytope's surface triangles as indices of its vertex rows ((T, 3); none for a box,
+    or where a corner is not one of its vertices exactly)."""
+    if isinstance(part, Box):
+        return np.zeros((0, 3), dtype=np.int32)
+    corners = part.triangles.reshape(-1, 3)
+    match = np.all(corners[:, None, :] == part.vertices[None], axis=2)
+    if not np.all(match.any(axis=1)):
+        return np.zeros((0, 3), dtype=np.int32)
+    return match.argmax(axis=1).reshape(-1, 3)
 
 
 def load_packed(path) -> Scenario:
@@ -153,7 +176,13 @@ def _buildings(data: dict) -> tuple[Building, ...]:
         k = int(flat[0])
         raise ScenarioError(f"{_where(owner, k)}.box.max", verts[vs[k] + 1].tolist(),
                             f"must exceed min {verts[vs[k]].tolist()} on every axis")
-    parts = [_part(owner, k, kind[k], good[k], verts[vs[k]:vs[k + 1]], planes[ps[k]:ps[k + 1]]) for k in range(n_p)]
+    ts = _starts(data, "tri_start", "triangles", n_p)
+    tri = data["triangles"].astype(np.int64)
+    surface = good & (np.diff(ts) > 0)
+    surface[surface] = _surface_holds(vs[:-1][surface], n_v[surface], ps[:-1][surface], n_f[surface],
+                                      ts[:-1][surface], np.diff(ts)[surface], verts, planes, tri)
+    parts = [_part(owner, k, kind[k], good[k], verts[vs[k]:vs[k + 1]], planes[ps[k]:ps[k + 1]],
+                   tri[ts[k]:ts[k + 1]] if surface[k] else None) for k in range(n_p)]
     cuts = np.flatnonzero(steps) + 1
     groups = np.split(np.arange(n_p), cuts) if n_p else []
     out = []
@@ -176,7 +205,7 @@ def _where(owner: np.ndarray, k: int) -> str:
     return f"buildings[{i}].parts[{k - int(np.searchsorted(owner, i))}]"
 
 
-def _part(owner, k, kind, good, rows, planes):
+def _part(owner, k, kind, good, rows, planes, tri):
     if kind == 0:
         return Box(rows[0], rows[1])  # checked above
     if not good:  # the planes do not describe the hull: qhull, as the readable file does
@@ -186,7 +215,10 @@ def _part(owner, k, kind, good, rows, planes):
     kept = rows[order]
     kept.setflags(write=False)
     a, b = planes[:, :3].copy(), planes[:, 3].copy()
-    return ConvexPolytope._from_facets(kept, a, b)
+    out = ConvexPolytope._from_facets(kept, a, b)
+    if tri is not None:  # checked: the hull's surface
+        out.__dict__["triangles"] = rows[tri]
+    return out
 
 
 def _facets_hold(vs, n_v, ps, n_f, verts, planes) -> np.ndarray:
@@ -211,7 +243,7 @@ def _facets_chunk(vs, n_v, ps, n_f, verts, planes) -> np.ndarray:
     pj = ps[part] + t % n_f[part]
     r = np.einsum("ij,ij->i", verts[vi], planes[pj, :3]) - planes[pj, 3]
     v_owner = np.repeat(np.arange(q), n_v)
-    v_rows = np.concatenate([np.arange(s, s + n) for s, n in zip(vs, n_v)])
+    v_rows = _rows(vs, n_v)
     scale = 1.0 + _part_max(np.abs(verts[v_rows]).max(axis=1), v_owner, q)
     tol = _ON_PLANE_RTOL * scale[part]
     on = np.abs(r) <= tol
@@ -232,3 +264,58 @@ def _part_max(values: np.ndarray, owner: np.ndarray, q: int) -> np.ndarray:
     out = np.zeros(q)
     np.maximum.at(out, owner, values)
     return out
+
+
+def _surface_holds(vs, n_v, ps, n_f, ts, n_t, verts, planes, tri) -> np.ndarray:
+    """Per polytope part whose planes hold: do its triangles (rows ``ts:ts+n_t`` of ``tri``,
+    indices of its vertex rows) cover its boundary once? (the module docstring's test)"""
+    out = np.zeros(len(vs), dtype=bool)
+    pairs = n_t * n_f
+    lo = 0
+    while lo < len(vs):  # chunks of parts with at most _PAIRS_PER_CHUNK pairs (at least one part)
+        hi = lo + max(1, int(np.searchsorted(np.cumsum(pairs[lo:]), _PAIRS_PER_CHUNK, side="right")))
+        k = slice(lo, hi)
+        out[k] = _surface_chunk(vs[k], n_v[k], ps[k], n_f[k], ts[k], n_t[k], verts, planes, tri)
+        lo = hi
+    return out
+
+
+def _surface_chunk(vs, n_v, ps, n_f, ts, n_t, verts, planes, tri) -> np.ndarray:
+    q = len(vs)
+    owner = np.repeat(np.arange(q), n_t)
+    given = tri[_rows(ts, n_t)]
+    bad = np.bincount(owner, weights=np.any((given < 0) | (given >= n_v[owner, None]), axis=1), minlength=q) > 0
+    bad |= n_t != 2 * n_v - 4
+    local = np.clip(given, 0, np.maximum(n_v[owner, None] - 1, 0))
+    # each directed edge once, and its reverse present: a closed, consistently oriented surface
+    m = int(n_v.max(initial=1))
+    a, b = local, np.roll(local, -1, axis=1)
+    keys = np.sort(((owner[:, None] * m + a) * m + b).ravel())
+    bad |= np.bincount(keys[1:][keys[1:] == keys[:-1]] // (m * m), minlength=q)[:q] > 0
+    reverse = ((owner[:, None] * m + b) * m + a).ravel()
+    found = keys[np.minimum(np.searchsorted(keys, reverse), len(keys) - 1)] == reverse
+    bad |= np.bincount(np.repeat(owner, 3)[~found], minlength=q) > 0
+    # each triangle on one of the part's facet planes, facing out of it: the plane its normal
+    # points along (cosine near 1; others are far from it on a hull), its 3 corners on that plane
+    pts = verts[vs[owner, None] + local]  # (T, 3, 3)
+    normal = np.cross(pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0])
+    length = np.linalg.norm(normal, axis=1)
+    unit = normal / np.where(length > 0, length, 1.0)[:, None]
+    c = n_t * n_f
+    pair = np.repeat(np.arange(q), c)
+    t = np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c)
+    ti = np.repeat(np.cumsum(n_t) - n_t, c) + t // n_f[pair]  # (triangle, plane) pairs of each part
+    pj = ps[pair] + t % n_f[pair]
+    along = np.einsum("ij,ij->i", unit[ti], planes[pj, :3]) > 1.0 - 1e-9
+    ti, pj, pair = ti[along], pj[along], pair[along]
+    scale = 1.0 + _part_max(np.abs(pts).max(axis=(1, 2)), owner, q)
+    resid = np.einsum("ikj,ij->ik", pts[ti], planes[pj, :3]) - planes[pj, 3][:, None]
+    on = np.all(np.abs(resid) <= (_ON_PLANE_RTOL * scale[pair])[:, None], axis=1)
+    held = np.bincount(ti[on], minlength=len(owner)) > 0
+    bad |= np.bincount(owner, weights=~held | (length <= 0), minlength=q) > 0
+    return ~bad
+
+
+def _rows(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """The row numbers ``starts[i] ... starts[i] + counts[i] - 1`` of every i, in order."""
+    return np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
