@@ -70,7 +70,7 @@ def _parser() -> argparse.ArgumentParser:
     g.set_defaults(run=_generate)
 
     c = sub.add_parser("import-cityjson", help="turn a CityJSON city model into a scenario file")
-    c.add_argument("city", type=Path, help="CityJSON file (versions 1.0, 1.1, 2.0)")
+    c.add_argument("city", type=Path, help="CityJSON file (versions 1.0, 1.1, 2.0) or CityJSONSeq stream (.jsonl)")
     c.add_argument("--out", type=Path, required=True, help="scenario file to write")
     c.add_argument("--gateway", type=_point, help="x,y,z in local metres (default: chosen automatically; "
                    "write --gateway=-1,2,3 when the first value is negative)")
@@ -185,13 +185,23 @@ def _import_cityjson(args) -> int:
     from .cities._cityjson import import_cityjson
 
     _check_out(args.out)
-    scn = import_cityjson(args.city, gateway=args.gateway, target=args.target, crop=args.crop,
-                          relays=args.relays, r_max=args.r_max, d_safe=args.d_safe, altitude=args.altitude)
+    try:
+        scn = import_cityjson(args.city, gateway=args.gateway, target=args.target, crop=args.crop,
+                              relays=args.relays, r_max=args.r_max, d_safe=args.d_safe, altitude=args.altitude)
+    except InputError as err:  # a field of the file's content: say which file (a stream's already does)
+        head = err.field.split(".")[0].split("[")[0]
+        if head in _CITYJSON_CONTENT and not err.field.startswith(args.city.name):
+            raise type(err)(f"{args.city.name}: {err.field}", err.value, err.problem) from None
+        raise
     path = save_scenario(scn, args.out)
     size = scn.workspace.size
     print(f"{path}  ({len(scn.buildings)} buildings, {size[0]:.0f} m x {size[1]:.0f} m, "
           f"gateway {np.round(scn.gateway, 2).tolist()}, target {np.round(scn.target, 2).tolist()})")
     return 0
+
+
+# The fields of a CityJSON file's own content (the others name an option or an endpoint).
+_CITYJSON_CONTENT = ("type", "version", "CityObjects", "vertices", "transform", "metadata")
 
 
 def _evaluate(args) -> int:

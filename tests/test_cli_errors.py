@@ -221,3 +221,12 @@ def test_import_cityjson_bad_options_are_one_line(capsys, tmp_path, extra, needl
                      *crop, *extra)
     assert_one_line_error(rc, err, *needles)
     assert not (tmp_path / "g.json").exists()
+
+
+def test_import_cityjson_names_the_file_and_field_of_bad_content(capsys, tmp_path):
+    doc = json.loads(ao.shipped_city("rotterdam").read_text())
+    key = next(k for k, o in doc["CityObjects"].items() if o.get("geometry"))
+    doc["CityObjects"][key]["geometry"][0]["boundaries"] = [[[[10 ** 9]]]]
+    (tmp_path / "bad.city.json").write_text(json.dumps(doc))
+    rc, _, err = cli(capsys, "import-cityjson", tmp_path / "bad.city.json", "--out", tmp_path / "g.json")
+    assert_one_line_error(rc, err, f"bad.city.json: CityObjects.{key}.geometry", "vertex indices")
