@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._cli_table import metrics_table as _table
 from ._errors import ChainError, InputError, within
 from ._validate import check_time_limit, read_json
 from .cities._generator import FAMILIES, SPLITS, TARGET_SCALE, generate_city, split_specs
@@ -18,7 +19,7 @@ from .model.backends import BACKENDS
 from .refine._coarse import coarse_chain
 from .refine._methods import methods
 from .refine._track import TRACK_FORMAT, Track
-from .scene._metrics import Metrics, as_chain, evaluate, straight_chain
+from .scene._metrics import as_chain, evaluate, straight_chain
 from .scene._result import Result, Status
 from .scene._scenario import Scenario
 from .scene._scenario_io import FORMAT as _SCENARIO_FORMAT
@@ -467,42 +468,6 @@ def _check_out(path: Path, folder: bool = False) -> None:
             if not os.access(parent, os.W_OK):
                 raise InputError("--out", str(path), f"the folder {parent} is not writable")
             return
-
-
-def _table(scn: Scenario, label: str, m: Metrics) -> str:
-    n = scn.relays
-
-    def name(i: int) -> str:
-        return "g" if i == 0 else "t" if i == n + 1 else f"r{i}"
-
-    lines = [f"chain: {label}   N={n}   r_max={scn.r_max:g} m   d_safe={scn.d_safe:g} m   "
-             f"c_min={scn.channel.min_rate_bps / 1e6:g} Mbit/s",
-             f"{'hop':>4} {'from-to':>8} {'dist m':>9} {'LoS':>4} {'range':>6} {'Mbit/s':>9} {'rate':>5}"]
-    for h in range(n + 1):
-        lines.append(f"{h:>4} {name(h) + '-' + name(h + 1):>8} {m.hop_dist_m[h]:9.3f} {_yn(m.hop_los[h]):>4} "
-                     f"{_yn(m.hop_in_range[h]):>6} {m.hop_capacity_bps[h] / 1e6:9.3f} {_yn(m.hop_rate_ok[h]):>5}")
-    lines += [
-        "",
-        f"feasible            {_yn(m.feasible)}",
-        f"bottleneck C_bot    {m.c_bot_bps / 1e6:.3f} Mbit/s   (effective {m.c_eff_bps / 1e6:.3f})",
-        f"end-to-end delay    {m.delay_s * 1e3:.2f} ms",
-        f"length              {m.length_m:.3f} m",
-        f"D_max               {m.d_max_m:.3f} m",
-        f"hop-distance var    {m.hop_dist_var_m2:.3f} m^2",
-        f"capacity var        {m.capacity_var_bps2 / 1e12:.3f} Mbit^2/s^2",
-        f"min separation      {m.min_separation_m:.3f} m",
-    ]
-    if m.move_m is not None:
-        lines.append(f"Move (mean)         {m.move_m:.3f} m")
-    lines.append("constraints         " + "  ".join(f"{k}:{_yn(v)}" for k, v in m.constraints.items()))
-    violations = m.violations(scn)
-    if violations:
-        lines += ["", "violations:"] + [f"  - {v}" for v in violations]
-    return "\n".join(lines)
-
-
-def _yn(flag) -> str:
-    return "yes" if flag else "NO"
 
 
 def _floats(count: int):
