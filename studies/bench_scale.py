@@ -12,7 +12,8 @@ the bottleneck capacity, the longest hop over the straight-line bound, and the p
 resident memory so far (``ru_maxrss``: cities run smallest first, so a rise is the city's own).
 
 Then the real cities (``studies._real_cities``): tiled copies of the shipped Delft model,
-2,560 and 19,360 buildings (``--quick``: the first), import to solve, one child process each.
+2,560 and 19,360 buildings (``--quick``: the first), import to solve, one child process each
+(about 20 s and 1-2 min more).
 
 Runtime (2 shared cores): ``--quick`` (one seed, 30 to 252 buildings, 7 and 15 relays) 40 s;
 the default (two seeds of every setting) 4 min, most of it the cities of 170 to 500 buildings

@@ -168,3 +168,24 @@ def test_triangles_that_are_not_the_surface_are_recomputed(damage, tmp_path):
     assert "triangles" not in first.__dict__  # not trusted: qhull when asked for
     original = next(p for b in scn.buildings for p in b.parts if isinstance(p, ao.ConvexPolytope))
     assert _surface_area(first) == pytest.approx(_surface_area(original), rel=1e-12)
+
+
+def test_random_polytopes_round_trip_with_their_planes_and_surfaces(tmp_path):
+    rng = np.random.default_rng(5)
+    parts = []
+    for k in range(60):
+        n = int(rng.integers(4, 30))
+        if k % 3 == 0:  # prisms: coplanar tops and sides, as real buildings have
+            base = rng.uniform(0, 6, (n // 2 + 3, 2))
+            pts = np.vstack([np.c_[base, np.zeros(len(base))], np.c_[base, np.full(len(base), rng.uniform(2, 9))]])
+        else:
+            pts = rng.normal(size=(n, 3)) * rng.uniform(0.5, 4, 3)
+        parts.append(ao.ConvexPolytope(pts + [10.0 * (k % 8) + 5, 10.0 * (k // 8) + 5, 2.0 * (k % 3 != 0) + 5]))
+    scn = wall_scenario(buildings=tuple(ao.Building((p,), f"p{k}") for k, p in enumerate(parts)),
+                        gateway=[1.0, 1.0, 3.0], target=[89.0, 89.0, 5.0])
+    packed = ao.load_scenario(ao.save_scenario(scn, tmp_path / "r.npz"))
+    loaded = [p for b in packed.buildings for p in b.parts]
+    assert sum("triangles" in p.__dict__ for p in loaded) >= 0.9 * len(loaded)  # trusted, not recomputed
+    _same_parts(packed, scn)
+    for p, q in zip(loaded, parts):
+        assert np.array_equal(p.triangles, q.triangles)
