@@ -596,3 +596,23 @@ def test_the_endpoint_search_in_windows_finds_the_whole_grids_pair(imported, til
             for windows in ((3, 7, 15), (1,), (2, 5)):
                 found = _choose_endpoints(*args, windows=windows)
                 assert np.array_equal(found[0], whole[0]) and np.array_equal(found[1], whole[1])
+
+
+def test_the_quick_volume_test_never_passes_a_part_the_hull_refuses():
+    from arm2air_opt import ConvexPolytope
+    from arm2air_opt.cities._site import _fat_tetrahedron, spans_volume
+
+    rng = np.random.default_rng(3)
+    fat = 0
+    for k in range(600):
+        pts = rng.normal(size=(int(rng.integers(4, 20)), 3)) * rng.uniform(1e-6, 5, 3)
+        if k % 4 == 0:
+            pts[:, 2] = 0.0  # a flat roof or wall: no volume
+        try:
+            ConvexPolytope(pts - pts.min(axis=0))
+            full = True
+        except ScenarioError:
+            full = False
+        fat += _fat_tetrahedron(pts - pts.min(axis=0))
+        assert spans_volume(pts + [85_000.0, 447_000.0, 0.0]) == full
+    assert 100 < fat < 600  # both ways of the test ran

@@ -55,6 +55,7 @@ _MIN_CORRIDOR_M = 3.0
 _TOP_MARGIN_M = 5.0
 _SEARCH_STEPS = 41  # grid values per axis of the endpoint search (odd: includes offset 0)
 _PAIRS_PER_TEST = 4096  # endpoint pairs tested at once for a blocked straight line
+_FAT_VOLUME = 1e-6  # a thousand times ConvexPolytope's floor: far from any rounding question
 _WINDOWS = (3, 7, 15)  # offsets per axis of the endpoint search's first windows (then all 41)
 
 SourceBuilding = tuple[str, list[np.ndarray]]  # (name, vertices (k, 3) of each convex piece), source metres
@@ -88,11 +89,30 @@ def site_options(
 
 def spans_volume(piece: np.ndarray) -> bool:
     """Do the vertices (k, 3) span a volume, so that their hull is an obstacle?"""
+    local = piece - piece.min(axis=0)  # shifted: the test must not depend on the CRS offset
+    if len(local) >= 4 and _fat_tetrahedron(local):
+        return True  # the hull holds a tetrahedron far above ConvexPolytope's volume floor
     try:
-        ConvexPolytope(piece - piece.min(axis=0))  # shifted: the test must not depend on the CRS offset
+        ConvexPolytope(local)
     except ScenarioError:
         return False
     return True
+
+
+def _fat_tetrahedron(pts: np.ndarray) -> bool:
+    """Four of the points span a tetrahedron of volume above ``_FAT_VOLUME`` x extent^3: then
+    the hull is no thinner (ConvexPolytope refuses below 1e-9), without a qhull of its own; the
+    site builds the hull once, in the local frame. Greedy: farthest point from a corner, from
+    their line, from their plane."""
+    a = pts[np.argmin(pts[:, 0])]
+    b = pts[np.argmax(np.einsum("ij,ij->i", pts - a, pts - a))]
+    ab = b - a
+    cross = np.cross(pts - a, ab)
+    c = pts[np.argmax(np.einsum("ij,ij->i", cross, cross))]
+    normal = np.cross(ab, c - a)
+    volume = float(np.max(np.abs((pts - a) @ normal))) / 6.0
+    extent = float(np.max(np.ptp(pts, axis=0)))
+    return volume > _FAT_VOLUME * extent ** 3
 
 
 def site_scenario(buildings: list[SourceBuilding], options: SiteOptions, *, family: str, source: str) -> Scenario:
