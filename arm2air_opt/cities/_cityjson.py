@@ -165,8 +165,9 @@ def _read_sequence(path: Path, lod: float | None, rect) -> tuple[list[tuple[str,
     line (``"delft.jsonl line 4.CityObjects.b1.geometry"``)."""
     raw, skipped = [], []
     with open(path, encoding="utf-8", errors="replace") as f:
+        first = _line_json(f.readline(), path, 1)  # its error names the file and the line already
         with within(f"{path.name} line 1"):
-            header = _document(_line_json(f.readline(), path, 1), path, sequence=True)
+            header = _document(first, path, sequence=True)
             transform = _transform(header)
         for number, line in enumerate(f, start=2):
             if not line.strip():
