@@ -27,14 +27,15 @@ from __future__ import annotations
 import importlib.resources
 import json
 import warnings
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
 
 from .. import _validate as v
-from .._errors import ScenarioError
+from .._errors import ScenarioError, within
 from ..scene._scenario import Scenario
-from ._site import site_options, site_scenario, spans_volume
+from ._site import meets, site_options, site_scenario, spans_volume
 
 __all__ = ["CityJSONWarning", "import_cityjson", "shipped_city"]
 
@@ -43,6 +44,7 @@ _VERSIONS = ("1.0", "1.1", "2.0")
 _DEPTH = {"MultiSurface": 3, "CompositeSurface": 3, "Solid": 4, "MultiSolid": 5, "CompositeSolid": 5}
 _SHIPPED = {"delft": "delft.json", "rotterdam": "rotterdam_subset.json", "denhaag": "DH_01_subs.city.json"}
 _WARN_IDS = 5
+_KINDS = ("Building", "BuildingPart")  # the obstacles
 
 Parts = list[tuple[str, np.ndarray]]  # (city object id, its vertices (k, 3)) per part
 
@@ -99,7 +101,7 @@ def import_cityjson(
     )
     wanted_lod = None if lod is None else _lod_value(lod, "lod")
 
-    raw, skipped = _read_buildings(path, wanted_lod)
+    raw, skipped = _read_buildings(path, wanted_lod, options.rect)
     raw, degenerate = _drop_degenerate(raw)
     skipped += degenerate
     if skipped:
@@ -109,6 +111,8 @@ def import_cityjson(
             CityJSONWarning,
             stacklevel=2,
         )
+    if not raw and options.rect is not None:
+        raise ScenarioError("crop", options.rect.tolist(), "keeps no building")
     if not raw:
         raise ScenarioError("CityObjects", path.name, "contains no Building or BuildingPart with a solid geometry")
     pieces = [(name, [p for _, p in parts]) for name, parts in raw]
@@ -118,12 +122,25 @@ def import_cityjson(
 # --- reading ------------------------------------------------------------------------------
 
 
-def _read_buildings(path: Path, lod: float | None) -> tuple[list[tuple[str, Parts]], list[str]]:
-    """The buildings' parts of a CityJSON file or a CityJSONSeq stream (see ``import_cityjson``)."""
+def _read_buildings(path: Path, lod: float | None, rect) -> tuple[list[tuple[str, Parts]], list[str]]:
+    """The buildings' parts of a CityJSON file or a CityJSONSeq stream (see ``import_cityjson``)
+    that meet the crop ``rect`` (all without one), cropped before any hull is computed.
+
+    A stream is read a line at a time, so memory holds only the buildings kept. A document
+    is parsed whole (JSON has no index to seek in); its vertices become one array at once."""
     if _is_sequence(path):
-        return _read_sequence(path, lod)
+        return _read_sequence(path, lod, rect)
     doc = _read_document(path)
-    return _building_parts(doc["CityObjects"], _vertices(doc), lod)
+    verts = _vertices(doc)
+    doc["vertices"] = None  # the parsed lists: the largest part of the document
+    return _cropped(*_building_parts(doc["CityObjects"], verts, lod), rect)
+
+
+def _cropped(raw: list[tuple[str, Parts]], skipped: list[str], rect) -> tuple[list[tuple[str, Parts]], list[str]]:
+    """The buildings that meet ``rect`` (the site layer's test, done here before the hulls)."""
+    if rect is None:
+        return raw, skipped
+    return [(name, parts) for name, parts in raw if meets([p for _, p in parts], rect)], skipped
 
 
 def _is_sequence(path: Path) -> bool:
@@ -142,24 +159,29 @@ def _is_sequence(path: Path) -> bool:
         return False
 
 
-def _read_sequence(path: Path, lod: float | None) -> tuple[list[tuple[str, Parts]], list[str]]:
+def _read_sequence(path: Path, lod: float | None, rect) -> tuple[list[tuple[str, Parts]], list[str]]:
     """A CityJSONSeq stream, one line at a time: the header's transform applies to every
-    feature, whose vertex indices refer to its own ``vertices``."""
+    feature, whose vertex indices refer to its own ``vertices``. Errors name the file and
+    line (``"delft.jsonl line 4.CityObjects.b1.geometry"``)."""
     raw, skipped = [], []
     with open(path, encoding="utf-8", errors="replace") as f:
-        header = _document(_line_json(f.readline(), path, 1), path, sequence=True)
+        first = _line_json(f.readline(), path, 1)  # its error names the file and the line already
+        with within(f"{path.name} line 1"):
+            header = _document(first, path, sequence=True)
+            transform = _transform(header)
         for number, line in enumerate(f, start=2):
             if not line.strip():
                 continue
             feature = _line_json(line, path, number)
-            where = f"line {number}"
+            where = f"{path.name} line {number}"
             if not isinstance(feature, dict) or feature.get("type") != "CityJSONFeature":
                 raise ScenarioError(where, feature, "must be a CityJSONFeature object")
             objects = feature.get("CityObjects")
             if not isinstance(objects, dict) or not all(isinstance(o, dict) for o in objects.values()):
-                raise ScenarioError(f"{where}: CityObjects", objects, "must be a JSON object of city objects")
-            verts = _vertices({"vertices": feature.get("vertices"), "transform": header.get("transform")})
-            parts, empty = _building_parts(objects, verts, lod)
+                raise ScenarioError(f"{where}.CityObjects", objects, "must be a JSON object of city objects")
+            with within(where):
+                verts = _vertices({"vertices": feature.get("vertices")}, transform)
+                parts, empty = _cropped(*_building_parts(objects, verts, lod), rect)
             raw += parts
             skipped += empty
     return raw, skipped
@@ -195,17 +217,21 @@ def _document(doc, path: Path, *, sequence: bool = False) -> dict:
     return doc
 
 
-def _vertices(doc: dict) -> np.ndarray:
-    """Real coordinates (V, 3) in the source CRS: ``int * scale + translate``, or as given."""
+def _vertices(doc: dict, transform=None) -> np.ndarray:
+    """Real coordinates (V, 3) in the source CRS: ``int * scale + translate``, or as given;
+    ``transform``: the document's, already checked by :func:`_transform` (a stream's header)."""
     verts = v.array(doc["vertices"], "vertices", (None, 3))
+    scale, translate = _transform(doc) if transform is None else transform
+    return verts if scale is None else verts * scale + translate
+
+
+def _transform(doc: dict) -> tuple[np.ndarray | None, np.ndarray | None]:
     transform = doc.get("transform")
     if transform is None:
-        return verts
+        return None, None
     if not isinstance(transform, dict):
         raise ScenarioError("transform", transform, "must be a JSON object")
-    scale = v.vec3(transform.get("scale"), "transform.scale")
-    translate = v.vec3(transform.get("translate"), "transform.translate")
-    return verts * scale + translate
+    return v.vec3(transform.get("scale"), "transform.scale"), v.vec3(transform.get("translate"), "transform.translate")
 
 
 def _lod_value(lod: object, field: str) -> float:
@@ -234,11 +260,11 @@ def _choose_geometry(obj: dict, lod: float | None) -> dict | None:
 def _indices(boundaries: object, depth: int, n_vertices: int, where: str) -> np.ndarray:
     """The distinct vertex indices of ``boundaries``, nested ``depth`` lists deep."""
     level = [boundaries]
-    for _ in range(depth):
-        if not all(isinstance(item, list) for item in level):
+    for _ in range(depth):  # type sets and chain: C speed, most of a big stream's reading otherwise
+        if set(map(type, level)) - {list}:
             raise ScenarioError(where, boundaries, f"boundaries must nest {depth} lists deep for this type")
-        level = [x for item in level for x in item]
-    if not all(isinstance(i, int) and not isinstance(i, bool) for i in level):
+        level = list(chain.from_iterable(level))
+    if set(map(type, level)) - {int}:  # exactly int: True is not an index
         raise ScenarioError(where, boundaries, "boundaries must end in integer vertex indices")
     idx = np.unique(np.array(level, dtype=np.int64))
     if len(idx) and (idx[0] < 0 or idx[-1] >= n_vertices):
@@ -251,7 +277,7 @@ def _building_parts(
 ) -> tuple[list[tuple[str, Parts]], list[str]]:
     """(building id, parts) per Building (and per BuildingPart without a building above it),
     and the ids of buildings with no usable geometry at all."""
-    kinds = ("Building", "BuildingPart")
+    kinds = _KINDS
     children: dict[str, list[str]] = {k: list(o.get("children") or []) for k, o in objects.items()}
     for key, obj in objects.items():  # a part may name its parent without being listed as a child
         for parent in obj.get("parents") or []:
