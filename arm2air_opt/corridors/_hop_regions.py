@@ -46,19 +46,16 @@ so.
 
 from __future__ import annotations
 
-import threading
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import HalfspaceIntersection
 
-from ..scene._geometry import Box
 from ..scene._scenario import Scenario
 from ._corridors import SOLVER_PAD_M
+from ._grown_parts import GrownParts, grown_parts_near
 from ._segment_box import near_stretch, nearest_on_segments
 
-__all__ = ["GrownParts", "HopRegions", "grown_parts", "hop_regions"]
+__all__ = ["HopRegions", "hop_regions"]
 
 _SHRINK = 0.99          # a shrunk trust box stops this share of the way to the nearest part left out
 _AXIS_EPS = 1e-9
@@ -76,91 +73,6 @@ _EDGE_PARALLEL = 0.98
 _ACROSS_LEAST = 0.02
 # sin of the smallest angle between the direction from an edge to the hop and either face at the edge
 _EDGE_CONE = 0.03
-
-
-@dataclass(frozen=True, eq=False)
-class GrownParts:
-    """Every building part grown by ``margin_m``, padded for vectorised separating-axis tests:
-    vertices (P, V, 3) (padding repeats the first), face normals (P, F, 3) and edge directions
-    (P, E, 3) (padding zeros), bounding boxes (P, 3)."""
-
-    verts: np.ndarray
-    normals: np.ndarray
-    edges: np.ndarray
-    lo: np.ndarray
-    hi: np.ndarray
-    box: np.ndarray         # (P,) whether the part is a box (the bounding box is the part)
-    margin_m: float
-
-    @property
-    def n(self) -> int:
-        return len(self.verts)
-
-
-def _grown_polytope(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, margin: float):
-    """Vertices and edge directions of ``{a x <= b + margin}`` (unit rows a)."""
-    centre = vertices.mean(axis=0)
-    hull = HalfspaceIntersection(np.hstack([a, -(b + margin)[:, None]]), centre)
-    verts = np.unique(np.round(hull.intersections, 9), axis=0)
-    # Edges lie on two face planes: their directions are among the normals' cross products.
-    i, j = np.triu_indices(len(a), 1)
-    edges = np.cross(a[i], a[j])
-    length = np.linalg.norm(edges, axis=1)
-    edges = edges[length > 1e-6] / length[length > 1e-6, None]
-    return verts, np.unique(np.round(edges * np.where(edges[:, :1] < 0, -1.0, 1.0), 9), axis=0)
-
-
-def _build(scenario: Scenario, margin: float) -> GrownParts:
-    parts = [p for bld in scenario.buildings for p in bld.parts]
-    if parts and all(isinstance(p, Box) for p in parts):           # the common case, vectorised
-        lo = np.array([p.min for p in parts]) - margin
-        hi = np.array([p.max for p in parts]) + margin
-        corners = np.array(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")).reshape(3, -1).T
-        verts = lo[:, None] + corners[None] * (hi - lo)[:, None]
-        eye = np.broadcast_to(np.eye(3), (len(parts), 3, 3)).copy()
-        return GrownParts(verts, eye, eye.copy(), lo, hi, np.ones(len(parts), dtype=bool), margin)
-    verts, normals, edges = [], [], []
-    for part in parts:
-        a, b = part.halfspaces
-        if isinstance(part, Box):
-            v, e = Box(part.min - margin, part.max + margin).vertices, np.eye(3)
-        else:
-            v, e = _grown_polytope(a, b, part.vertices, margin)
-        verts.append(v)
-        normals.append(a)
-        edges.append(e)
-
-    def pad(rows, repeat_first: bool) -> np.ndarray:
-        width = max((len(r) for r in rows), default=1)
-        out = np.zeros((len(rows), width, 3))
-        for k, r in enumerate(rows):
-            out[k, :len(r)] = r
-            if repeat_first:
-                out[k, len(r):] = r[0]
-        return out
-
-    v = pad(verts, True)
-    if not parts:
-        empty = np.zeros((0, 3))
-        return GrownParts(np.zeros((0, 1, 3)), np.zeros((0, 1, 3)), np.zeros((0, 1, 3)), empty, empty,
-                          np.zeros(0, dtype=bool), margin)
-    box = np.array([isinstance(part, Box) for part in parts])
-    return GrownParts(v, pad(normals, False), pad(edges, False), v.min(axis=1), v.max(axis=1), box, margin)
-
-
-_CACHE: "weakref.WeakKeyDictionary[Scenario, GrownParts]" = weakref.WeakKeyDictionary()
-_LOCK = threading.Lock()
-
-
-def grown_parts(scenario: Scenario) -> GrownParts:
-    """The scenario's parts grown by its clearance plus ``SOLVER_PAD_M``, built once."""
-    with _LOCK:
-        found = _CACHE.get(scenario)
-    if found is None:
-        found = _build(scenario, scenario.clearance_m + SOLVER_PAD_M)
-        with _LOCK:
-            _CACHE[scenario] = found
-    return found
 
 
 def _best_planes(p: np.ndarray, q: np.ndarray, parts: GrownParts, which: np.ndarray):
@@ -295,8 +207,9 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
     rest get planes) except on the hops ``no_pivots`` ((H,) bool) marks; see the module
     docstring. Rows: at most ``max_planes`` separating planes a hop; the trust boxes become
     bounds on the relays (a relay ends two hops and stays in both boxes)."""
-    parts = grown_parts(scenario)
     p, q = chain[:-1], chain[1:]
+    seg_lo, seg_hi = np.minimum(p, q), np.maximum(p, q)
+    parts = grown_parts_near(scenario, scenario.clearance_m + SOLVER_PAD_M, seg_lo - margin_m, seg_hi + margin_m)
     H, F = len(p), max_planes
     A = np.zeros((H, F, 3))
     b = np.ones((H, F))
@@ -304,7 +217,6 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
     pivot_a, pivot_e, pivot_s = np.zeros((H, K, 3)), np.ones((H, K)), np.zeros((H, K))
     edge_c, edge_d = np.zeros((H, K, 3)), np.zeros((H, K, 3))
     pivots = np.zeros(H, dtype=np.int64)
-    seg_lo, seg_hi = np.minimum(p, q), np.maximum(p, q)
     # The separation of each part's box from each hop's box (the largest per-axis gap; <= 0: they meet).
     sep = np.max(np.maximum(parts.lo[None] - seg_hi[:, None], seg_lo[:, None] - parts.hi[None]), axis=2) \
         if parts.n else np.zeros((H, 0))

@@ -49,11 +49,12 @@ _SKIP_UNHELD = True     # off only to compare: the round it skips would end the 
 
 
 def _held_by_regions(sol: NLPSolution | None, scenario) -> bool:
-    """Whether the LoS rows of the NLP that gave ``sol`` (its region, pivot and edge rows and
-    the relay bounds inside the workspace) held its optimum: one of their multipliers above
-    ``_HOLDING_DUAL``; True where that cannot be told (no converged NLP). Where none did, the
-    optimum is a KKT point of the NLP without them, so regions regrown around it (which hold
-    it) leave IPOPT where it is: a round cannot gain."""
+    """Whether the rows that only approximate line of sight held the optimum of the NLP that
+    gave ``sol``: one multiplier of its region planes, its pivot rows (a linearisation) or
+    its relay bounds inside the workspace (trust boxes) above ``_HOLDING_DUAL``; True where
+    that cannot be told (no converged NLP). Where none did, only edge rows held it, and they
+    are exact while their edges stay the nearest features: regions regrown around the chain
+    give the same rows, and IPOPT stays where it is, so a round cannot gain."""
     if sol is None or sol.status != Status.OPTIMAL or sol.lam_g is None or not sol.blocks:
         return True
     for name in ("los", "pivot"):
