@@ -1,5 +1,7 @@
 """Free space as convex regions: the exact free-box decomposition, Iris polytopes, the
-region maths they share (containment, overlap, coverage) and a small LP helper.
+region maths they share (containment, overlap, coverage) and a small LP helper; and the free
+polytopes grown around a chain's hops (``_hop_regions``, with the grown building parts of
+``_grown_parts`` and the segment-to-box distance of ``_segment_box``).
 """
 
 from ._corridors import (
