@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from ._cli_table import metrics_table as _table
 from ._errors import ChainError, InputError, within
 from ._validate import check_time_limit, read_json
 from .cities._generator import FAMILIES, SPLITS, TARGET_SCALE, generate_city, split_specs
@@ -16,7 +19,7 @@ from .model.backends import BACKENDS
 from .refine._coarse import coarse_chain
 from .refine._methods import methods
 from .refine._track import TRACK_FORMAT, Track
-from .scene._metrics import Metrics, as_chain, evaluate, straight_chain
+from .scene._metrics import as_chain, evaluate, straight_chain
 from .scene._result import Result, Status
 from .scene._scenario import Scenario
 from .scene._scenario_io import FORMAT as _SCENARIO_FORMAT
@@ -68,7 +71,7 @@ def _parser() -> argparse.ArgumentParser:
     g.set_defaults(run=_generate)
 
     c = sub.add_parser("import-cityjson", help="turn a CityJSON city model into a scenario file")
-    c.add_argument("city", type=Path, help="CityJSON file (versions 1.0, 1.1, 2.0)")
+    c.add_argument("city", type=Path, help="CityJSON file (versions 1.0, 1.1, 2.0) or CityJSONSeq stream (.jsonl)")
     c.add_argument("--out", type=Path, required=True, help="scenario file to write")
     c.add_argument("--gateway", type=_point, help="x,y,z in local metres (default: chosen automatically; "
                    "write --gateway=-1,2,3 when the first value is negative)")
@@ -99,7 +102,8 @@ def _parser() -> argparse.ArgumentParser:
     so.add_argument("--seed", type=int, default=0, help="seed of the methods that sample (default %(default)s)")
     so.add_argument("--backend", choices=BACKENDS, help="mixed-integer backend: of micp (default scip) and of "
                     "arm2air's topology search (default highs)")
-    so.add_argument("--time-limit", type=float, default=30.0, help="seconds for the whole solve (default %(default)s)")
+    so.add_argument("--time-limit", type=float, default=30.0,
+                    help="seconds for reading the scenario and the solve (default %(default)s)")
     so.add_argument("--out", type=Path, required=True, help="Result JSON to write")
     so.add_argument("--verbose", action="store_true", help="show the solvers' own output and log lines on stderr")
     so.set_defaults(run=_solve)
@@ -182,13 +186,23 @@ def _import_cityjson(args) -> int:
     from .cities._cityjson import import_cityjson
 
     _check_out(args.out)
-    scn = import_cityjson(args.city, gateway=args.gateway, target=args.target, crop=args.crop,
-                          relays=args.relays, r_max=args.r_max, d_safe=args.d_safe, altitude=args.altitude)
+    try:
+        scn = import_cityjson(args.city, gateway=args.gateway, target=args.target, crop=args.crop,
+                              relays=args.relays, r_max=args.r_max, d_safe=args.d_safe, altitude=args.altitude)
+    except InputError as err:  # a field of the file's content: say which file (a stream's already does)
+        head = err.field.split(".")[0].split("[")[0]
+        if head in _CITYJSON_CONTENT and not err.field.startswith(args.city.name):
+            raise type(err)(f"{args.city.name}: {err.field}", err.value, err.problem) from None
+        raise
     path = save_scenario(scn, args.out)
     size = scn.workspace.size
     print(f"{path}  ({len(scn.buildings)} buildings, {size[0]:.0f} m x {size[1]:.0f} m, "
           f"gateway {np.round(scn.gateway, 2).tolist()}, target {np.round(scn.target, 2).tolist()})")
     return 0
+
+
+# The fields of a CityJSON file's own content (the others name an option or an endpoint).
+_CITYJSON_CONTENT = ("type", "version", "CityObjects", "vertices", "transform", "metadata")
 
 
 def _evaluate(args) -> int:
@@ -216,22 +230,32 @@ def _solve(args) -> int:
 
     check_time_limit(args.time_limit, "--time-limit")
     _check_out(args.out)  # before the solve, not after it
+    if args.warm is None and args.method in _DEFAULT_START_METHODS:
+        # The default start's first load (imports, seconds) is the process's start-up, as the
+        # other imports are; --time-limit is then the files' reading and the solve's.
+        from .refine._warmstart import default_warm_start
+
+        default_warm_start()
+    start = time.perf_counter()
     scn = load_scenario(args.scenario)
     warm = None if args.warm is None else ChainStart(_read_chain(args.warm, scn), name=args.warm.stem)
     prior = None if args.prior is None else _read_chain(args.prior, scn)
+    load_s = time.perf_counter() - start
     if args.verbose:  # the backends show their output when the package logger is at DEBUG
         import logging
 
         logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
         logging.getLogger("arm2air_opt").setLevel(logging.DEBUG)
-    if warm is None and args.method in _DEFAULT_START_METHODS:
-        # The default start's first load (imports, seconds) is the process's start-up, as the
-        # other imports are; --time-limit is then the solve's own.
-        from .refine._warmstart import default_warm_start
-
-        default_warm_start()
-    result = solve(scn, prior=prior, warm_start=warm, method=args.method, backend=args.backend,
-                   time_limit=args.time_limit, rng=args.seed)
+    if load_s >= args.time_limit:
+        result = Result(args.method, Status.TIMEOUT, None, None, {"load": load_s, "total": load_s},
+                        message=f"the time limit of {args.time_limit:g} s ran out while reading the files "
+                                f"({load_s:.3f} s)")
+    else:
+        result = solve(scn, prior=prior, warm_start=warm, method=args.method, backend=args.backend,
+                       time_limit=args.time_limit - load_s, rng=args.seed)
+        timings = {"load": load_s, **result.timings_s}
+        timings["total"] = time.perf_counter() - start  # reading and solving: what --time-limit bounds
+        result = replace(result, timings_s=timings)
     result.to_json(args.out)
     m = result.metrics
     summary = "" if m is None else (f", C_bot {m.c_bot_bps / 1e6:.3f} Mbit/s, D_max {m.d_max_m:.3f} m, "
@@ -444,42 +468,6 @@ def _check_out(path: Path, folder: bool = False) -> None:
             if not os.access(parent, os.W_OK):
                 raise InputError("--out", str(path), f"the folder {parent} is not writable")
             return
-
-
-def _table(scn: Scenario, label: str, m: Metrics) -> str:
-    n = scn.relays
-
-    def name(i: int) -> str:
-        return "g" if i == 0 else "t" if i == n + 1 else f"r{i}"
-
-    lines = [f"chain: {label}   N={n}   r_max={scn.r_max:g} m   d_safe={scn.d_safe:g} m   "
-             f"c_min={scn.channel.min_rate_bps / 1e6:g} Mbit/s",
-             f"{'hop':>4} {'from-to':>8} {'dist m':>9} {'LoS':>4} {'range':>6} {'Mbit/s':>9} {'rate':>5}"]
-    for h in range(n + 1):
-        lines.append(f"{h:>4} {name(h) + '-' + name(h + 1):>8} {m.hop_dist_m[h]:9.3f} {_yn(m.hop_los[h]):>4} "
-                     f"{_yn(m.hop_in_range[h]):>6} {m.hop_capacity_bps[h] / 1e6:9.3f} {_yn(m.hop_rate_ok[h]):>5}")
-    lines += [
-        "",
-        f"feasible            {_yn(m.feasible)}",
-        f"bottleneck C_bot    {m.c_bot_bps / 1e6:.3f} Mbit/s   (effective {m.c_eff_bps / 1e6:.3f})",
-        f"end-to-end delay    {m.delay_s * 1e3:.2f} ms",
-        f"length              {m.length_m:.3f} m",
-        f"D_max               {m.d_max_m:.3f} m",
-        f"hop-distance var    {m.hop_dist_var_m2:.3f} m^2",
-        f"capacity var        {m.capacity_var_bps2 / 1e12:.3f} Mbit^2/s^2",
-        f"min separation      {m.min_separation_m:.3f} m",
-    ]
-    if m.move_m is not None:
-        lines.append(f"Move (mean)         {m.move_m:.3f} m")
-    lines.append("constraints         " + "  ".join(f"{k}:{_yn(v)}" for k, v in m.constraints.items()))
-    violations = m.violations(scn)
-    if violations:
-        lines += ["", "violations:"] + [f"  - {v}" for v in violations]
-    return "\n".join(lines)
-
-
-def _yn(flag) -> str:
-    return "yes" if flag else "NO"
 
 
 def _floats(count: int):

@@ -2,7 +2,7 @@
 buildings, the relay count growing with them), and the relay count at the default size.
 
     python -m studies.bench_scale [--quick] [--seeds 2] [--time-limit 30] [--seed 0]
-                                  [--settings "grown x2.5,relays 15"] [--rows rows.jsonl]
+                                  [--settings "grown x2.5,relays 15"] [--rows rows.jsonl] [--no-real]
 
 Each city is a fresh draw (seeds from ``FRESH_SEED_RANGE``) solved once by ``solve(scn,
 time_limit=...)``, the default method, in one process with the learned start loaded (one untimed
@@ -17,6 +17,10 @@ so a rise is the city's own). Then one line per setting: the median and largest 
 times, the statuses, the topology searches, and the median region count; and the targets' ratio,
 the median time at 15 relays over that at 7. ``--rows`` appends every city's figures as JSON
 lines, so that two versions of the code can be compared map by map.
+
+Then the real cities (``studies._real_cities``): tiled copies of the shipped Delft model,
+2,560 and 19,360 buildings (``--quick``: the first), import to solve, one child process each
+(about 20 s and 1-2 min more; left out with ``--no-real`` or ``--settings``).
 
 Runtime (2 shared cores): ``--quick`` (one seed, 30 to 252 buildings, 7 and 15 relays) 40 s;
 the default (two seeds of every setting) 4 min, most of it the cities of 170 to 500 buildings
@@ -39,6 +43,7 @@ import arm2air_opt as ao
 from arm2air_opt.corridors import free_space_corridors
 
 from ._fresh import fresh_maps
+from ._real_cities import real_city_lines
 
 # (scale_h, buildings, relays): the area grows with scale_h^2, heights with scale_h / 1.5
 GROWN = ((1.0, 30, 10), (1.5, 96, 14), (2.0, 170, 18), (2.5, 252, 21), (3.0, 496, 28))
@@ -101,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="draws the maps' seeds (default 0)")
     ap.add_argument("--settings", default="", help="only these settings, comma-separated (e.g. 'grown x2.5,relays 15')")
     ap.add_argument("--rows", type=Path, default=None, help="append every city's figures to this JSON-lines file")
+    ap.add_argument("--no-real", action="store_true", help="leave out the real (tiled Delft) cities")
     args = ap.parse_args(argv)
     seeds = 1 if args.quick else args.seeds
     if seeds < 1:
@@ -132,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         m7, m15 = (statistics.median(r["wall_s"] for r in by_setting[f"relays {n}"]) for n in (7, 15))
         c7, c15 = (statistics.median(r["cpu_s"] for r in by_setting[f"relays {n}"]) for n in (7, 15))
         print(f"median at 15 relays over 7: wall x{m15 / m7:.2f}, cpu x{c15 / c7:.2f}")
+    if not args.no_real and not args.settings:
+        real_city_lines(args.time_limit, quick=args.quick)  # prints its lines as they come
     return 0
 
 

@@ -48,13 +48,15 @@ from ..scene._channel import ChannelModel
 from ..scene._geometry import Building, ConvexPolytope, ObstacleSet, segments_blocked
 from ..scene._scenario import CLEARANCE_PER_RANGE, Provenance, Scenario, Workspace
 
-__all__ = ["SiteOptions", "SourceBuilding", "site_options", "site_scenario", "spans_volume"]
+__all__ = ["SiteOptions", "SourceBuilding", "meets", "site_options", "site_scenario", "spans_volume"]
 
 _DEFAULT_Z_MIN_M = 3.0
 _MIN_CORRIDOR_M = 3.0
 _TOP_MARGIN_M = 5.0
 _SEARCH_STEPS = 41  # grid values per axis of the endpoint search (odd: includes offset 0)
 _PAIRS_PER_TEST = 4096  # endpoint pairs tested at once for a blocked straight line
+_FAT_VOLUME = 1e-6  # a thousand times ConvexPolytope's floor: far from any rounding question
+_WINDOWS = (3, 7, 15)  # offsets per axis of the endpoint search's first windows (then all 41)
 
 SourceBuilding = tuple[str, list[np.ndarray]]  # (name, vertices (k, 3) of each convex piece), source metres
 
@@ -87,11 +89,30 @@ def site_options(
 
 def spans_volume(piece: np.ndarray) -> bool:
     """Do the vertices (k, 3) span a volume, so that their hull is an obstacle?"""
+    local = piece - piece.min(axis=0)  # shifted: the test must not depend on the CRS offset
+    if len(local) >= 4 and _fat_tetrahedron(local):
+        return True  # the hull holds a tetrahedron far above ConvexPolytope's volume floor
     try:
-        ConvexPolytope(piece - piece.min(axis=0))  # shifted: the test must not depend on the CRS offset
+        ConvexPolytope(local)
     except ScenarioError:
         return False
     return True
+
+
+def _fat_tetrahedron(pts: np.ndarray) -> bool:
+    """Four of the points span a tetrahedron of volume above ``_FAT_VOLUME`` x extent^3: then
+    the hull is no thinner (ConvexPolytope refuses below 1e-9), without a qhull of its own; the
+    site builds the hull once, in the local frame. Greedy: farthest point from a corner, from
+    their line, from their plane."""
+    a = pts[np.argmin(pts[:, 0])]
+    b = pts[np.argmax(np.einsum("ij,ij->i", pts - a, pts - a))]
+    ab = b - a
+    cross = np.cross(pts - a, ab)
+    c = pts[np.argmax(np.einsum("ij,ij->i", cross, cross))]
+    normal = np.cross(ab, c - a)
+    volume = float(np.max(np.abs((pts - a) @ normal))) / 6.0
+    extent = float(np.max(np.ptp(pts, axis=0)))
+    return volume > _FAT_VOLUME * extent ** 3
 
 
 def site_scenario(buildings: list[SourceBuilding], options: SiteOptions, *, family: str, source: str) -> Scenario:
@@ -101,7 +122,7 @@ def site_scenario(buildings: list[SourceBuilding], options: SiteOptions, *, fami
         raise ScenarioError("buildings", source, "none to place in a scenario")
     rect = options.rect
     if rect is not None:
-        buildings = [(name, pieces) for name, pieces in buildings if _meets(pieces, rect)]
+        buildings = [(name, pieces) for name, pieces in buildings if meets(pieces, rect)]
         if not buildings:
             raise ScenarioError("crop", rect.tolist(), "keeps no building")
 
@@ -149,7 +170,7 @@ def _crop_rect(crop) -> np.ndarray | None:
     return rect
 
 
-def _meets(pieces: list[np.ndarray], rect: np.ndarray) -> bool:
+def meets(pieces: list[np.ndarray], rect: np.ndarray) -> bool:
     """Does the horizontal bounding box of the building meet the rectangle (closed)?"""
     pts = np.vstack(pieces)
     lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
@@ -167,13 +188,18 @@ def _altitude(altitude, tops: np.ndarray) -> tuple[float, float]:
 # --- endpoints --------------------------------------------------------------------------------
 
 
-def _choose_endpoints(ws: Workspace, obstacles: ObstacleSet, relays: int, r_max: float, keep_m: float):
+def _choose_endpoints(ws: Workspace, obstacles: ObstacleSet, relays: int, r_max: float, keep_m: float,
+                      windows: tuple[int, ...] = _WINDOWS):
     """A deterministic (gateway, target) pair at least ``keep_m`` from every building;
     blocked if possible.
 
     Both points move together along the longer axis ``u`` (offset ``du``) and each on its own
     across it (``dw_g``, ``dw_t``, at most half the separation apart); pairs with the least
-    total offset come first.
+    total offset come first (ties in grid order). The grid is searched in growing windows of
+    the ``k`` offsets nearest 0 per axis (``windows``, then the whole grid): a blocked pair of
+    total offset below every offset left out of the window is the whole grid's first, so the
+    answer is the same as one search of the grid, at the cost of the points near the centre
+    (the clearance test costs points x building parts: most of a big city's import).
     """
     size = ws.size[:2]
     u = int(np.argmax(size))
@@ -183,29 +209,41 @@ def _choose_endpoints(ws: Workspace, obstacles: ObstacleSet, relays: int, r_max:
     reach_w = size[w] / 2 - min(keep_m, 0.25 * size[w])
     du = np.linspace(-reach_u, reach_u, _SEARCH_STEPS)
     dw = np.linspace(-reach_w, reach_w, _SEARCH_STEPS)
+    near_u, near_w = np.argsort(np.abs(du), kind="stable"), np.argsort(np.abs(dw), kind="stable")
 
-    def grid(shift_u: float, z: float) -> np.ndarray:  # (steps, steps, 3): [i_u, i_w]
-        pts = np.empty((len(du), len(dw), 3))
-        pts[..., u] = (ws.min[u] + ws.max[u]) / 2 + shift_u + du[:, None]
-        pts[..., w] = (ws.min[w] + ws.max[w]) / 2 + dw[None, :]
+    def grid(iu: np.ndarray, iw: np.ndarray, shift_u: float, z: float) -> np.ndarray:  # (len iu, len iw, 3)
+        pts = np.empty((len(iu), len(iw), 3))
+        pts[..., u] = (ws.min[u] + ws.max[u]) / 2 + shift_u + du[iu][:, None]
+        pts[..., w] = (ws.min[w] + ws.max[w]) / 2 + dw[iw][None, :]
         pts[..., 2] = z
         return pts
 
-    g = grid(-sep / 2, ws.z_min)
-    t = grid(sep / 2, (ws.z_min + ws.z_max) / 2)
-    g_ok = (obstacles.building_containing(g.reshape(-1, 3), grow=keep_m) < 0).reshape(g.shape[:2])
-    t_ok = (obstacles.building_containing(t.reshape(-1, 3), grow=keep_m) < 0).reshape(t.shape[:2])
-    ok = g_ok[:, :, None] & t_ok[:, None, :] & (np.abs(dw[:, None] - dw[None, :]) <= sep / 2)[None]
-    i_u, i_g, i_t = np.nonzero(ok)
-    if len(i_u) == 0:
+    best = None
+    for k in [*(k for k in windows if k < _SEARCH_STEPS), _SEARCH_STEPS]:
+        iu, iw = np.sort(near_u[:k]), np.sort(near_w[:k])  # grid order inside the window
+        left_out = min(np.abs(du[near_u[k]]) if k < len(du) else np.inf,
+                       np.abs(dw[near_w[k]]) if k < len(dw) else np.inf)
+        g = grid(iu, iw, -sep / 2, ws.z_min)
+        t = grid(iu, iw, sep / 2, (ws.z_min + ws.z_max) / 2)
+        g_ok = (obstacles.building_containing(g.reshape(-1, 3), grow=keep_m) < 0).reshape(g.shape[:2])
+        t_ok = (obstacles.building_containing(t.reshape(-1, 3), grow=keep_m) < 0).reshape(t.shape[:2])
+        ok = g_ok[:, :, None] & t_ok[:, None, :] & (np.abs(dw[iw][:, None] - dw[iw][None, :]) <= sep / 2)[None]
+        i_u, i_g, i_t = np.nonzero(ok)
+        if len(i_u) == 0:
+            continue
+        cost = du[iu][i_u] ** 2 + dw[iw][i_g] ** 2 + dw[iw][i_t] ** 2
+        order = np.argsort(cost, kind="stable")
+        starts, ends = g[i_u[order], i_g[order]], t[i_u[order], i_t[order]]
+        best = (starts[0], ends[0])
+        # only pairs that no pair outside the window can precede (ties included: strictly below)
+        sure = int(np.searchsorted(cost[order], left_out ** 2, side="left"))
+        for lo in range(0, sure, _PAIRS_PER_TEST):  # the first blocked pair, if any
+            chunk = slice(lo, min(lo + _PAIRS_PER_TEST, sure))
+            blocked, _ = segments_blocked(starts[chunk], ends[chunk], obstacles)
+            if len(blocked):
+                return starts[lo + blocked.min()], ends[lo + blocked.min()]
+    if best is None:
         raise ScenarioError(
             "gateway", None, "found no gateway/target pair clear of the buildings; give them explicitly"
         )
-    order = np.argsort(du[i_u] ** 2 + dw[i_g] ** 2 + dw[i_t] ** 2, kind="stable")
-    starts, ends = g[i_u[order], i_g[order]], t[i_u[order], i_t[order]]
-    for lo in range(0, len(order), _PAIRS_PER_TEST):  # the first blocked pair, if any
-        chunk = slice(lo, lo + _PAIRS_PER_TEST)
-        blocked, _ = segments_blocked(starts[chunk], ends[chunk], obstacles)
-        if len(blocked):
-            return starts[lo + blocked.min()], ends[lo + blocked.min()]
-    return starts[0], ends[0]
+    return best

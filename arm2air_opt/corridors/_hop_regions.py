@@ -46,23 +46,19 @@ so.
 
 from __future__ import annotations
 
-import threading
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import HalfspaceIntersection
 
-from ..scene._geometry import Box
 from ..scene._scenario import Scenario
 from ._corridors import SOLVER_PAD_M
+from ._grown_parts import GrownParts, grown_parts_near
+from ._segment_box import near_stretch, nearest_on_segments
 
-__all__ = ["GrownParts", "HopRegions", "grown_parts", "hop_regions"]
+__all__ = ["HopRegions", "hop_regions"]
 
 _SHRINK = 0.99          # a shrunk trust box stops this share of the way to the nearest part left out
 _AXIS_EPS = 1e-9
-_GOLDEN_ROUNDS = 40     # the nearest point's parameter to ~1e-8 of the hop
-_BISECT_ROUNDS = 24
 # A hop's points within this much of its nearest distance to a box count as its contact stretch;
 # a stretch longer than _STRETCH_SHARE of the hop is held beyond the box at both its ends.
 _STRETCH_TOL_M = 0.02
@@ -77,91 +73,6 @@ _EDGE_PARALLEL = 0.98
 _ACROSS_LEAST = 0.02
 # sin of the smallest angle between the direction from an edge to the hop and either face at the edge
 _EDGE_CONE = 0.03
-
-
-@dataclass(frozen=True, eq=False)
-class GrownParts:
-    """Every building part grown by ``margin_m``, padded for vectorised separating-axis tests:
-    vertices (P, V, 3) (padding repeats the first), face normals (P, F, 3) and edge directions
-    (P, E, 3) (padding zeros), bounding boxes (P, 3)."""
-
-    verts: np.ndarray
-    normals: np.ndarray
-    edges: np.ndarray
-    lo: np.ndarray
-    hi: np.ndarray
-    box: np.ndarray         # (P,) whether the part is a box (the bounding box is the part)
-    margin_m: float
-
-    @property
-    def n(self) -> int:
-        return len(self.verts)
-
-
-def _grown_polytope(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, margin: float):
-    """Vertices and edge directions of ``{a x <= b + margin}`` (unit rows a)."""
-    centre = vertices.mean(axis=0)
-    hull = HalfspaceIntersection(np.hstack([a, -(b + margin)[:, None]]), centre)
-    verts = np.unique(np.round(hull.intersections, 9), axis=0)
-    # Edges lie on two face planes: their directions are among the normals' cross products.
-    i, j = np.triu_indices(len(a), 1)
-    edges = np.cross(a[i], a[j])
-    length = np.linalg.norm(edges, axis=1)
-    edges = edges[length > 1e-6] / length[length > 1e-6, None]
-    return verts, np.unique(np.round(edges * np.where(edges[:, :1] < 0, -1.0, 1.0), 9), axis=0)
-
-
-def _build(scenario: Scenario, margin: float) -> GrownParts:
-    parts = [p for bld in scenario.buildings for p in bld.parts]
-    if parts and all(isinstance(p, Box) for p in parts):           # the common case, vectorised
-        lo = np.array([p.min for p in parts]) - margin
-        hi = np.array([p.max for p in parts]) + margin
-        corners = np.array(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")).reshape(3, -1).T
-        verts = lo[:, None] + corners[None] * (hi - lo)[:, None]
-        eye = np.broadcast_to(np.eye(3), (len(parts), 3, 3)).copy()
-        return GrownParts(verts, eye, eye.copy(), lo, hi, np.ones(len(parts), dtype=bool), margin)
-    verts, normals, edges = [], [], []
-    for part in parts:
-        a, b = part.halfspaces
-        if isinstance(part, Box):
-            v, e = Box(part.min - margin, part.max + margin).vertices, np.eye(3)
-        else:
-            v, e = _grown_polytope(a, b, part.vertices, margin)
-        verts.append(v)
-        normals.append(a)
-        edges.append(e)
-
-    def pad(rows, repeat_first: bool) -> np.ndarray:
-        width = max((len(r) for r in rows), default=1)
-        out = np.zeros((len(rows), width, 3))
-        for k, r in enumerate(rows):
-            out[k, :len(r)] = r
-            if repeat_first:
-                out[k, len(r):] = r[0]
-        return out
-
-    v = pad(verts, True)
-    if not parts:
-        empty = np.zeros((0, 3))
-        return GrownParts(np.zeros((0, 1, 3)), np.zeros((0, 1, 3)), np.zeros((0, 1, 3)), empty, empty,
-                          np.zeros(0, dtype=bool), margin)
-    box = np.array([isinstance(part, Box) for part in parts])
-    return GrownParts(v, pad(normals, False), pad(edges, False), v.min(axis=1), v.max(axis=1), box, margin)
-
-
-_CACHE: "weakref.WeakKeyDictionary[Scenario, GrownParts]" = weakref.WeakKeyDictionary()
-_LOCK = threading.Lock()
-
-
-def grown_parts(scenario: Scenario) -> GrownParts:
-    """The scenario's parts grown by its clearance plus ``SOLVER_PAD_M``, built once."""
-    with _LOCK:
-        found = _CACHE.get(scenario)
-    if found is None:
-        found = _build(scenario, scenario.clearance_m + SOLVER_PAD_M)
-        with _LOCK:
-            _CACHE[scenario] = found
-    return found
 
 
 def _best_planes(p: np.ndarray, q: np.ndarray, parts: GrownParts, which: np.ndarray):
@@ -187,56 +98,6 @@ def _best_planes(p: np.ndarray, q: np.ndarray, parts: GrownParts, which: np.ndar
     a = np.where(plus[:, None], 1.0, -1.0) * axes[rows, best]
     b = np.where(plus, part.min(axis=1)[rows, best], -part.max(axis=1)[rows, best])
     return a, b, gap[rows, best]
-
-
-def _dist2_to_boxes(p, d, lo, hi, t):
-    x = p + t[:, None] * d
-    return np.sum((x - np.clip(x, lo, hi)) ** 2, axis=1)
-
-
-def _nearest_to_boxes(p: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """For segments p -> q and boxes [lo, hi] (all (T, 3)): the parameter s (T,) of the
-    segment's point nearest its box (golden-section search: the distance is convex in s) and
-    that point (T, 3)."""
-    d = q - p
-
-    def dist2(t):
-        return _dist2_to_boxes(p, d, lo, hi, t)
-
-    ratio = (np.sqrt(5.0) - 1.0) / 2.0
-    a, c = np.zeros(len(p)), np.ones(len(p))
-    t1, t2 = c - ratio, a + ratio
-    f1, f2 = dist2(t1), dist2(t2)
-    for _ in range(_GOLDEN_ROUNDS):
-        left = f1 <= f2                          # the minimum lies in [a, t2]: t1 becomes the new t2
-        c, a = np.where(left, t2, c), np.where(left, a, t1)
-        t_new = np.where(left, c - ratio * (c - a), a + ratio * (c - a))
-        f_new = dist2(t_new)
-        t1, t2, f1, f2 = (np.where(left, t_new, t2), np.where(left, t1, t_new),
-                          np.where(left, f_new, f2), np.where(left, f1, f_new))
-    s = (a + c) / 2.0
-    return s, p + s[:, None] * d
-
-
-def _near_stretch(p, q, lo, hi, s, dist, tol):
-    """The ends (s_lo, s_hi) (T,) of the stretch of each segment within ``tol`` of its nearest
-    distance to its box (bisection on each side of s: the distance is convex in s). A hop that
-    runs along a face has a long stretch: one point held beyond the face would let the rest of
-    it turn into the box."""
-    d = q - p
-    limit = (dist + tol) ** 2
-
-    def end(outer):
-        inside, outside = s.copy(), outer.copy()         # inside: within the stretch
-        near = _dist2_to_boxes(p, d, lo, hi, outside) <= limit
-        inside = np.where(near, outside, inside)
-        for _ in range(_BISECT_ROUNDS):
-            mid = (inside + outside) / 2.0
-            ok = _dist2_to_boxes(p, d, lo, hi, mid) <= limit
-            inside, outside = np.where(ok, mid, inside), np.where(ok, outside, mid)
-        return inside
-
-    return end(np.zeros_like(s)), end(np.ones_like(s))
 
 
 def _outside(toward: np.ndarray) -> np.ndarray:
@@ -346,8 +207,9 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
     rest get planes) except on the hops ``no_pivots`` ((H,) bool) marks; see the module
     docstring. Rows: at most ``max_planes`` separating planes a hop; the trust boxes become
     bounds on the relays (a relay ends two hops and stays in both boxes)."""
-    parts = grown_parts(scenario)
     p, q = chain[:-1], chain[1:]
+    seg_lo, seg_hi = np.minimum(p, q), np.maximum(p, q)
+    parts = grown_parts_near(scenario, scenario.clearance_m + SOLVER_PAD_M, seg_lo - margin_m, seg_hi + margin_m)
     H, F = len(p), max_planes
     A = np.zeros((H, F, 3))
     b = np.ones((H, F))
@@ -355,7 +217,6 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
     pivot_a, pivot_e, pivot_s = np.zeros((H, K, 3)), np.ones((H, K)), np.zeros((H, K))
     edge_c, edge_d = np.zeros((H, K, 3)), np.zeros((H, K, 3))
     pivots = np.zeros(H, dtype=np.int64)
-    seg_lo, seg_hi = np.minimum(p, q), np.maximum(p, q)
     # The separation of each part's box from each hop's box (the largest per-axis gap; <= 0: they meet).
     sep = np.max(np.maximum(parts.lo[None] - seg_hi[:, None], seg_lo[:, None] - parts.hi[None]), axis=2) \
         if parts.n else np.zeros((H, 0))
@@ -376,10 +237,10 @@ def hop_regions(scenario: Scenario, chain: np.ndarray, *, margin_m: float, max_p
         if len(near):
             hp, pp = p[hop_idx[near]], q[hop_idx[near]]
             lo_in, hi_in = parts.lo[part_idx[near]] + inset, parts.hi[part_idx[near]] - inset
-            s_all[near], nearest = _nearest_to_boxes(hp, pp, lo_in, hi_in)
+            s_all[near], nearest = nearest_on_segments(hp, pp, lo_in, hi_in)
             toward = nearest - np.clip(nearest, lo_in, hi_in)               # from the box to the hop
             dist = np.linalg.norm(toward, axis=1)
-            s_lo[near], s_hi[near] = _near_stretch(hp, pp, lo_in, hi_in, s_all[near], dist, _STRETCH_TOL_M)
+            s_lo[near], s_hi[near] = near_stretch(hp, pp, lo_in, hi_in, s_all[near], dist, _STRETCH_TOL_M)
             pivoting[near] = (dist - inset < pivot_within_m) & (dist > 0.25 * SOLVER_PAD_M)
             # The normal at the hop's point nearest the box, for every row of the box: at both ends
             # of a stretch too (a normal of its own at an end that lies past the face's edge would
