@@ -68,10 +68,11 @@ _MAX_WIDENINGS = 3
 # not left the root after 19 s at 5,441 (a 252-building city), where the test maps' searches have
 # at most a few hundred; as for the relaxation (bounds._relaxation).
 _MAX_GAIN_SEARCH_PAIRS = 2_000
-# With a feasible chain, each certificate (the region graph, the relaxation) may spend at most
-# this over the solve: a check takes milliseconds on the test maps and certified nothing in
-# seconds on cities of a thousand regions, where the search it would spare is not run.
-_CERTIFICATE_BUDGET_S = 1.0
+# Each certificate (the region graph, the relaxation) may spend at most this over the solve: a
+# check takes milliseconds on the test maps and certified nothing in seconds on cities of a
+# thousand regions, where the search it would spare is not run (1 s and 0.25 s gave the same
+# chains there, docs/decisions.md).
+_CERTIFICATE_BUDGET_S = 0.25
 # Overfly candidates fly this far below the corridor's ceiling (inside the free slabs over the
 # roofs just below it) and are displaced sideways in steps of this share of the span.
 _OVERFLY_BELOW_CEILING_M = 0.3
