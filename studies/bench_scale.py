@@ -22,9 +22,8 @@ Then the real cities (``studies._real_cities``): tiled copies of the shipped Del
 2,560 and 19,360 buildings (``--quick``: the first), import to solve, one child process each
 (about 20 s and 1-2 min more; left out with ``--no-real`` or ``--settings``).
 
-Runtime (2 shared cores): ``--quick`` (one seed, 30 to 252 buildings, 7 and 15 relays) 40 s;
-the default (two seeds of every setting) 4 min, most of it the cities of 170 to 500 buildings
-reaching their 30 s time limit.
+Runtime (2 shared cores): five seeds of ``grown x2.5,grown x3,relays 7,relays 15`` about
+1.5 min (before issue 25's solver side, 11 min: every grown city reached its 30 s limit).
 """
 
 from __future__ import annotations
