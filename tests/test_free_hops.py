@@ -202,46 +202,16 @@ def test_multipliers_carry_over_only_where_the_rows_mean_the_same():
     assert other.adopted_duals((lam_x, lam_g, plain.blocks)) is None
 
 
-def test_a_round_is_skipped_only_where_no_los_row_held_the_last_optimum_and_it_could_not_gain():
-    """After a converged NLP whose planes, pivot rows and relay boxes inside the workspace all
-    have zero multipliers, a regrown round cannot move the chain: the stage stops there and
-    returns the chain it would have returned after the round."""
-    from arm2air_opt.refine import _free_hops
-    from arm2air_opt.refine._nlp import RefinementNLP
 
-    scn = wall_scenario()
-    nlp = RefinementNLP(scn.relays, 6, 4)
-    lo, hi = nlp.bounds(scn)
-    relays = np.clip(np.linspace(scn.gateway, scn.target, scn.relays + 2)[1:-1], lo[:-1].reshape(-1, 3),
-                     hi[:-1].reshape(-1, 3))
-
-    def solution(**held):
-        lam_g = np.zeros(nlp.n_g)
-        lam_x = np.zeros(nlp.n_w)
-        for name, value in held.items():
-            if name == "bound":
-                lam_x[value] = 0.3
-            else:
-                lam_g[nlp.blocks[name].start] = 0.3
-        return ao.refine.NLPSolution(ao.Status.OPTIMAL, relays.copy(), -1.0, 5, 0.01, "Solve_Succeeded",
-                                     lam_x, lam_g, blocks=nlp.blocks)
-
-    held = _free_hops._held_by_regions
-    assert not held(solution(), scn)
-    assert not held(solution(edge=True), scn)                   # an edge row is exact: regrown, the same
-    assert held(solution(los=True), scn) and held(solution(pivot=True), scn)
-    assert held(solution(bound=0), scn)                          # a trust box inside the workspace
-    at_ceiling = solution(bound=2)
-    at_ceiling.relays[0, 2] = scn.workspace.z_max                # the altitude corridor's own bound
-    assert not held(at_ceiling, scn)
-    assert held(ao.refine.NLPSolution(ao.Status.FEASIBLE, relays, -1.0, 5, 0.01, "Solved_To_Acceptable_Level",
-                                      np.zeros(nlp.n_w), np.zeros(nlp.n_g), blocks=nlp.blocks), scn)
-    # on the wall, the stage with the skip ends on the chain it ends on without it, a solve sooner
-    try:
-        _free_hops._SKIP_UNHELD = False
-        full = ao.solve(scn, time_limit=30)
-    finally:
-        _free_hops._SKIP_UNHELD = True
-    skipped = ao.solve(scn, time_limit=30)
-    np.testing.assert_allclose(skipped.chain, full.chain, atol=1e-9)
-    assert skipped.solver.nlp_solves < full.solver.nlp_solves
+def test_rounds_go_on_after_a_round_that_only_edge_rows_held():
+    """On this held-out map the first round's optimum is held by edge rows alone, and the
+    rounds after it still gain 5 %: the stage stops only on a round that gains nothing. The
+    verifier-only search then finds nothing left; after one round it finds 1.6 %."""
+    scn = next(s for s in ao.split_scenarios("comm-holdout") if s.provenance.seed == 40013)
+    full = ao.solve(scn, time_limit=60, rng=0)
+    one = ao.solve(scn, time_limit=60, rng=0, options=ao.RefineOptions(free_hop_rounds=1))
+    assert full.solver.free_hop_rounds > 1
+    left = ao.verifier_local_search(scn, full.chain)
+    assert left.c_bot_bps <= left.start_c_bot_bps * 1.002
+    left_one = ao.verifier_local_search(scn, one.chain)
+    assert left_one.c_bot_bps > left_one.start_c_bot_bps * 1.005

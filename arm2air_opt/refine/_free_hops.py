@@ -30,11 +30,9 @@ from ..corridors._hop_regions import HopRegions, hop_regions
 from ..model._corridor_model import nearest_assignment
 from ..scene._geometry import LOS_TOL_M, segments_blocked
 from ..scene._metrics import evaluate_many
-from ..scene._result import Status
 
 if TYPE_CHECKING:
     from ._context import Candidate, SolveContext
-    from ._nlp import NLPSolution
 
 __all__ = ["free_hop_refinement"]
 
@@ -43,29 +41,6 @@ _HALVINGS = 2           # step halvings of a hop's relays before the hop gets pl
 _BACK_OFF = np.array([0.75, 0.5, 0.3, 0.15])     # shares of a round that cut a corner, tried in turn
 _STEP_SHARE = 0.2
 _STEP_GROW = 1.5
-# A multiplier above this holds the optimum (IPOPT leaves those of slack rows near tol / slack, 1e-8 m)
-_HOLDING_DUAL = 1e-5
-_SKIP_UNHELD = True     # off only to compare: the round it skips would end the stage without gain
-
-
-def _held_by_regions(sol: NLPSolution | None, scenario) -> bool:
-    """Whether the rows that only approximate line of sight held the optimum of the NLP that
-    gave ``sol``: one multiplier of its region planes, its pivot rows (a linearisation) or
-    its relay bounds inside the workspace (trust boxes) above ``_HOLDING_DUAL``; True where
-    that cannot be told (no converged NLP). Where none did, only edge rows held it, and they
-    are exact while their edges stay the nearest features: regions regrown around the chain
-    give the same rows, and IPOPT stays where it is, so a round cannot gain."""
-    if sol is None or sol.status != Status.OPTIMAL or sol.lam_g is None or not sol.blocks:
-        return True
-    for name in ("los", "pivot"):
-        rows = sol.blocks.get(name)
-        if rows is not None and np.any(np.abs(sol.lam_g[rows]) > _HOLDING_DUAL):
-            return True
-    ws = scenario.workspace
-    lo, hi = np.array([ws.min[0], ws.min[1], ws.z_min]), np.array([ws.max[0], ws.max[1], ws.z_max])
-    at_workspace = (np.abs(sol.relays - lo) < 1e-6) | (np.abs(sol.relays - hi) < 1e-6)
-    bound_held = np.abs(sol.lam_x[:-1].reshape(sol.relays.shape)) > _HOLDING_DUAL
-    return bool(np.any(bound_held & ~at_workspace))
 
 
 def _with_fallbacks(ctx: SolveContext, best: Candidate, grown: HopRegions) -> tuple[np.ndarray, np.ndarray]:
@@ -130,8 +105,6 @@ def free_hop_refinement(ctx: SolveContext, best: Candidate | None) -> Candidate 
     duals = None if best.nlp is None else best.nlp.duals
     for _ in range(opts.free_hop_rounds):
         if ctx.out_of_time("free-hop refinement"):
-            break
-        if _SKIP_UNHELD and not _held_by_regions(best.nlp, ctx.scenario):
             break
         with ctx.timed("hop_regions"):
             grown = hop_regions(ctx.scenario, best.chain, margin_m=top_step, max_planes=opts.free_hop_planes,
