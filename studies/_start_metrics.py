@@ -128,9 +128,10 @@ def model_metrics(scn: ao.Scenario, provider, best_chain: np.ndarray, time_limit
     """The learned model's direct output on ``scn`` against ``best_chain`` ((N+2, 3), the best
     verified chain known): relay RMSE of the score head's top-1, of the pipeline's first
     (``ao.proposal_order``), of the best of K and of the straight chain; the side agreement of
-    top-1 and of the straight chain with the best chain on each part in the way
-    (:func:`passing_sides`); the bottleneck (bit/s) after one fixed-assignment polish of each
-    hypothesis and of the straight chain; the score head's probabilities."""
+    top-1, of the straight chain and of any of the K with the best chain on each part in the way
+    (:func:`passing_sides`), and the parts top-1 goes through where the best chain passes
+    beside; the bottleneck (bit/s) after one fixed-assignment polish of each hypothesis and of
+    the straight chain; the score head's probabilities."""
     scn = fresh_copy(scn)
     prop = provider.proposals(scn)
     target = np.asarray(best_chain, dtype=float)[1:-1]
@@ -140,7 +141,7 @@ def model_metrics(scn: ao.Scenario, provider, best_chain: np.ndarray, time_limit
     chains = [ao.as_chain(scn, h) for h in prop.relays]
     first = int(ao.proposal_order(ctx.problem, chains, prop.probabilities, ao.RefineOptions())[0])
     polished = [_polished_c_bot(ctx, h) for h in prop.relays]
-    sides = passing_sides(scn, [best_chain, chains[0], ao.straight_chain(scn)])
+    sides = passing_sides(scn, [best_chain, ao.straight_chain(scn), *chains])
     probs = [] if prop.probabilities is None else [float(p) for p in prop.probabilities]
     return {
         "k": len(prop.relays),
@@ -148,8 +149,11 @@ def model_metrics(scn: ao.Scenario, provider, best_chain: np.ndarray, time_limit
         "rmse_straight_m": relay_rmse(straight, target),
         "top1_best_of_k": bool(errs[0] <= min(errs)), "first_best_of_k": bool(errs[first] <= min(errs)),
         "parts_in_way": int(sides.shape[0]),
-        "side_top1_agree": int(np.sum(sides[:, 1] == sides[:, 0])),
-        "side_straight_agree": int(np.sum(sides[:, 2] == sides[:, 0])),
+        "side_top1_agree": int(np.sum(sides[:, 2] == sides[:, 0])),
+        "side_straight_agree": int(np.sum(sides[:, 1] == sides[:, 0])),
+        # where top-1 misses: through the part (as the straight chain) or on the other side
+        "side_top1_through": int(np.sum((sides[:, 2] == 0) & (sides[:, 0] != 0))),
+        "side_any_of_k_agree": int(np.sum(np.any(sides[:, 2:] == sides[:, :1], axis=1))),
         "best_sides": [DETOUR_SIDES[int(x)] for x in sides[:, 0]],
         "polish_top1_bps": polished[0], "polish_best_bps": max(polished),
         "polish_top1_best_of_k": bool(polished[0] >= max(polished)),

@@ -133,6 +133,8 @@ def model_summary(rows: list[dict]) -> list[dict]:
             "parts_in_way": parts,
             "side_top1": sum(x["side_top1_agree"] for x in m),
             "side_straight": sum(x["side_straight_agree"] for x in m),
+            "side_any_of_k": sum(x["side_any_of_k_agree"] for x in m),
+            "side_top1_through": sum(x["side_top1_through"] for x in m),
             "maps_with_parts": len(with_parts),
             "all_sides_top1": sum(x["side_top1_agree"] == x["parts_in_way"] for x in with_parts),
             "all_sides_straight": sum(x["side_straight_agree"] == x["parts_in_way"] for x in with_parts),
@@ -165,14 +167,16 @@ def _print_tables(rows: list[dict], out: Path) -> None:
         return
     print("\nthe learned model's direct output against the best chain: relay RMSE (mean, m) of the score head's "
           "top-1, the pipeline's first, the best of K and the straight chain; top-1 closer than straight; top-1 "
-          "best of K by RMSE; side agreement on the building parts in the way (top-1 / straight, parts; maps "
-          "where every part matches); quality after one fixed-assignment polish (median, top-1 / straight; maps "
-          "where each is better); score-head probabilities")
+          "best of K by RMSE; side agreement on the building parts in the way (top-1 / straight / any of K, "
+          "parts; parts top-1 goes through where the best passes beside; maps where every part matches); "
+          "quality after one fixed-assignment polish (median, top-1 / straight; maps where each is better); "
+          "score-head probabilities")
     print(format_table(model, [
         ("set", "set", ""), ("maps", "maps", ""), ("rmse_top1_m", "top-1", ".2f"), ("rmse_first_m", "first", ".2f"),
         ("rmse_best_of_k_m", "best K", ".2f"), ("rmse_straight_m", "straight", ".2f"), ("top1_closer", "closer", ""),
         ("top1_best_of_k", "top1=best", ""), ("parts_in_way", "parts", ""), ("side_top1", "side t1", ""),
-        ("side_straight", "side str", ""), ("all_sides_top1", "maps t1", ""),
+        ("side_straight", "side str", ""), ("side_any_of_k", "side any K", ""),
+        ("side_top1_through", "t1 through", ""), ("all_sides_top1", "maps t1", ""),
         ("all_sides_straight", "maps str", ""), ("maps_with_parts", "of", ""),
         ("polish_top1_median", "pol t1", ".4f"), ("polish_straight_median", "pol str", ".4f"),
         ("polish_top1_better", "t1>str", ""), ("polish_straight_better", "str>t1", ""),

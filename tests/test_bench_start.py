@@ -112,7 +112,9 @@ def test_quick_run_tables_add_up(tmp_path):
     assert {m["set"] for m in model} == set(sets)
     for m in model:
         assert float(m["rmse_best_of_k_m"]) <= min(float(m["rmse_top1_m"]), float(m["rmse_first_m"])) + TOL
-        assert int(m["side_top1"]) <= int(m["parts_in_way"]) and int(m["side_straight"]) <= int(m["parts_in_way"])
+        assert int(m["side_top1"]) <= int(m["side_any_of_k"]) <= int(m["parts_in_way"])    # top-1 is one of K
+        assert int(m["side_straight"]) <= int(m["parts_in_way"])
+        assert int(m["side_top1"]) + int(m["side_top1_through"]) <= int(m["parts_in_way"])
         assert int(m["top1_closer"]) <= int(m["maps"]) and 0 < float(m["prob_min"]) <= float(m["prob_max"]) < 1
     again = _run(tmp_path)                  # resumes: every map is done, the same tables
     assert again.returncode == 0, again.stderr
