@@ -30,10 +30,10 @@ the score head's probabilities. Rows go to ``OUT/rows.jsonl`` as each map ends (
 the same options and code resumes); tables to ``summary.csv`` and ``model.csv``; config,
 seed, versions, host, date and the load average to ``run.json``.
 
-Runtime on a shared two-core machine (load average 3 to 6): full mode (20 + 18 maps, 30 s
-limit) about 20 min, of which ``micp`` takes about 16 (it runs to its limit on most maps of
-12 and 15 relays); ``--quick`` (five 5-relay maps and one canyon map at 7 relays, 10 s limit)
-about 35 s.
+Runtime on a shared two-core machine (load average 2 to 6): full mode (20 + 18 maps, 30 s
+limit) 19 to 20 min, of which ``micp`` takes 15 to 16 (it uses its whole limit on most maps
+of 10 or more relays); ``--quick`` (five 5-relay maps and one canyon map at 7 relays, 10 s
+limit) about 35 s.
 """
 
 from __future__ import annotations
