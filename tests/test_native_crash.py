@@ -156,3 +156,14 @@ def test_payloads_round_trip_arrays_and_json_and_refuse_objects(tmp_path):
         write_payload(tmp_path / "q", {"o": np.array([object()])})
     with pytest.raises(TypeError, match="cannot travel"):
         write_payload(tmp_path / "q", {"o": object()})
+
+
+def test_the_solver_helper_starts_in_the_folder_that_holds_this_copy_of_the_package():
+    """Where the helper starts decides which copy of the package it imports (its ``-c`` path
+    comes first): the folder must hold ``arm2air_opt`` itself, this very copy."""
+    from pathlib import Path
+
+    from arm2air_opt.model import _isolate
+
+    root = _isolate.package_root()
+    assert (root / "arm2air_opt" / "model" / "_isolate.py").samefile(Path(_isolate.__file__))

@@ -127,6 +127,11 @@ def _json_scalar(value):
 # The caller's side
 
 
+def package_root() -> Path:
+    """The folder that holds this copy of the ``arm2air_opt`` package."""
+    return Path(__file__).resolve().parents[2]
+
+
 class _Helper:
     """The caller's handle on its helper process."""
 
@@ -136,7 +141,7 @@ class _Helper:
         self.stderr = tempfile.TemporaryFile()
         # The helper must import this very copy of the package: it starts in the folder
         # that holds it (first on the path of ``-c``), and says which copy it imported.
-        root = str(Path(__file__).resolve().parents[2])
+        root = str(package_root())
         env = {**os.environ, **THREAD_ENV, "LIBC_FATAL_STDERR_": "1",
                "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
         code = f"from arm2air_opt.model._isolate import _serve; _serve({req_r}, {rep_w})"
