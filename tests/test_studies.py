@@ -119,3 +119,14 @@ def test_bench_bounds_prints_each_certificate_and_finds_none_above_the_reference
     assert "UNSOUND" not in run.stdout and "(1 maps, 0 skipped)" in run.stdout
     bad = subprocess.run(cmd[:-4] + ["--sweeps", "0"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "--sweeps" in bad.stderr
+
+
+def test_bench_compare_of_a_checkout_with_itself_gives_the_same_chains(capsys):
+    from studies import bench_compare
+
+    root = str(Path(__file__).resolve().parents[1])
+    assert bench_compare.main([root, root, "--maps", "2", "--relays", "5", "--seed", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "relays [5], 2 maps" in out and "bottleneck new / old: 1.00000 to 1.00000" in out
+    with pytest.raises(SystemExit, match="old"):
+        bench_compare.main(["/nonexistent-checkout"])
