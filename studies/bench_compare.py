@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -36,13 +37,20 @@ from studies._fresh import fresh_maps
 seed, maps_per = int(sys.argv[2]), int(sys.argv[3])
 maps = [s for r in json.loads(sys.argv[4]) for s in fresh_maps(maps_per, seed * 1000 + r, relays=r)]
 ao.solve(copy.deepcopy(maps[0]), time_limit=30)
-print(json.dumps({"ready": ao.__file__, "maps": len(maps)}), flush=True)
+print(json.dumps({"ready": ao.__file__, "maps": len(maps),
+                  "names": [f"{s.provenance.family} {s.provenance.seed} N={s.relays}" for s in maps]}), flush=True)
 for line in sys.stdin:
     scn = copy.deepcopy(maps[int(line)])
     c0, t0 = time.process_time(), time.perf_counter()
     res = ao.solve(scn, time_limit=30, rng=0)
     print(json.dumps([time.process_time() - c0, time.perf_counter() - t0, res.metrics.c_bot_bps]), flush=True)
 """
+
+
+def _env(root: Path) -> dict:
+    """The worker's environment: its checkout first on the path, for the solver helper processes
+    it starts too (an older checkout's helper finds its package only so)."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(root), os.environ.get("PYTHONPATH")) if p)}
 
 
 def _checkout(path: str, flag: str) -> Path:
@@ -59,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=71)
     p.add_argument("--maps", type=int, default=20, help="maps per relay count")
     p.add_argument("--relays", default="7,10")
+    p.add_argument("--per-map", action="store_true", help="one line per map whose bottleneck differs by over 0.1 %%")
     args = p.parse_args(argv)
     if args.maps < 1:
         raise SystemExit(f"error: --maps: {args.maps} must be at least 1")
@@ -66,14 +75,16 @@ def main(argv: list[str] | None = None) -> int:
     roots = [_checkout(args.old, "old"), _checkout(args.new, "new")]
     workers = [subprocess.Popen([sys.executable, "-c", _WORKER, str(root), str(args.seed), str(args.maps),
                                  json.dumps(relays)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                cwd=root) for root in roots]
+                                cwd=root, env=_env(root)) for root in roots]
     try:
-        counts = []
+        counts, names = [], []
         for root, w in zip(roots, workers):
             line = w.stdout.readline()
             if not line:
                 raise SystemExit(f"error: the worker for {root} ended before it was ready (its error is above)")
-            counts.append(json.loads(line)["maps"])
+            ready = json.loads(line)
+            counts.append(ready["maps"])
+            names = ready["names"]
         times: list[list[tuple[float, float, float]]] = [[], []]
         for k in range(counts[0]):
             for i in ((0, 1) if k % 2 == 0 else (1, 0)):
@@ -96,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
               f"wall median {np.median(a[:, 1]):.3f} s, p90 {np.percentile(a[:, 1], 90):.3f} s")
     ratio = new[:, 0] / old[:, 0]
     capacity = new[:, 2] / np.maximum(old[:, 2], 1e-300)
+    if args.per_map:
+        for k in np.flatnonzero(np.abs(capacity - 1.0) > 1e-3):
+            print(f"  {names[k]}: bottleneck new / old {capacity[k]:.5f}, CPU {old[k, 0]:.3f} -> {new[k, 0]:.3f} s")
     print(f"new / old CPU per map: median {np.median(ratio):.3f} (quartiles {np.percentile(ratio, 25):.3f}, "
           f"{np.percentile(ratio, 75):.3f}); bottleneck new / old: {capacity.min():.5f} to {capacity.max():.5f}")
     return 0
