@@ -32,8 +32,8 @@ seed, versions, host, date and the load average to ``run.json``.
 
 Runtime on a shared two-core machine (load average 2 to 6): full mode (20 + 18 maps, 30 s
 limit) 19 to 20 min, of which ``micp`` takes 15 to 16 (it uses its whole limit on most maps
-of 10 or more relays); ``--quick`` (five 5-relay maps and one canyon map at 7 relays, 10 s
-limit) about 35 s.
+of 10 or more relays); ``--quick`` (three 5-relay maps and one canyon map at 7 relays, 5 s
+limit) about 20 s.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ from ._store import Store, digest, read_rows, write_atomic
 __all__ = ["HARD_SET", "main", "model_summary", "summarise"]
 
 HARD_SET = (("canyon", 10), ("downtown", 15), ("highclutter", 12))
-_QUICK = {"relays": "5", "maps": 5, "hard": (("canyon", 7),), "hard_maps": 1, "time_limit": 10.0}
+_QUICK = {"relays": "5", "maps": 3, "hard": (("canyon", 7),), "hard_maps": 1, "time_limit": 5.0}
 _WITHIN = 0.99
 
 
@@ -209,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--time-limit", type=float, default=None, help="seconds per solve, micp's too (default 30)")
     p.add_argument("--out", type=Path, default=Path("runs/bench_start"))
     p.add_argument("--per-map", action="store_true", help="print one line per map")
-    p.add_argument("--quick", action="store_true", help="five 5-relay maps and one canyon map, 10 s limit")
+    p.add_argument("--quick", action="store_true", help="three 5-relay maps and one canyon map, 5 s limit")
     args = p.parse_args(argv)
     full = {"relays": "7,10,12,15", "maps": 5, "hard": HARD_SET, "hard_maps": 6, "time_limit": 30.0}
     preset = _QUICK if args.quick else full

@@ -81,7 +81,7 @@ def test_quick_run_tables_add_up(tmp_path):
     info = json.loads((tmp_path / "run.json").read_text())
     assert info["config"]["seed"] == 24 and info["config"]["quick"] and "torch" in info["packages"]
     assert info["host"] and info["date"] and len(info["config"]["load_average_end"]) == 3
-    assert len(rows) == len(info["config"]["maps_drawn"]) == 6
+    assert len(rows) == len(info["config"]["maps_drawn"]) == 4
     for r in rows:
         scn = ao.generate_city(r["family"], r["seed"], relays=r["relays"])
         every = {**r["starts"], "micp": r["micp"]}
@@ -97,7 +97,7 @@ def test_quick_run_tables_add_up(tmp_path):
         assert r["starts"]["learned"]["warm_start"] == "transformer"
         assert sum(r["model"]["probabilities"]) == pytest.approx(1.0, abs=1e-6)
     summary = list(csv.DictReader((tmp_path / "summary.csv").open()))
-    sets = {"general": 5, "hard": 1}
+    sets = {"general": 3, "hard": 1}
     assert {(s["set"], s["start"]) for s in summary} == {(k, s) for k in sets for s in (*START_NAMES, "micp")}
     for name, maps in sets.items():
         part = [s for s in summary if s["set"] == name]

@@ -109,6 +109,7 @@ def test_results_table_refuses_a_file_with_other_columns(tmp_path):
         ResultsTable(path, ["a", "c"], ["a"])
 
 
+@pytest.mark.slow  # a benchmark run (about 30 s); the bounds' soundness is also tested in test_*_bound.py
 def test_bench_bounds_prints_each_certificate_and_finds_none_above_the_reference():
     cmd = [sys.executable, "-m", "studies.bench_bounds", "--splits", "planning-test", "--maps", "1",
            "--sweeps", "1,2", "--rounds", "20"]
