@@ -29,13 +29,13 @@ import numpy as np
 
 from ._runs import parse_counts
 
+# Run in the checkout (cwd, and first on PYTHONPATH: see _env), so that it imports that copy.
 _WORKER = r"""
 import copy, json, sys, time
-sys.path.insert(0, sys.argv[1])
 import arm2air_opt as ao
 from studies._fresh import fresh_maps
-seed, maps_per = int(sys.argv[2]), int(sys.argv[3])
-maps = [s for r in json.loads(sys.argv[4]) for s in fresh_maps(maps_per, seed * 1000 + r, relays=r)]
+seed, maps_per = int(sys.argv[1]), int(sys.argv[2])
+maps = [s for r in json.loads(sys.argv[3]) for s in fresh_maps(maps_per, seed * 1000 + r, relays=r)]
 ao.solve(copy.deepcopy(maps[0]), time_limit=30)
 print(json.dumps({"ready": ao.__file__, "maps": len(maps),
                   "names": [f"{s.provenance.family} {s.provenance.seed} N={s.relays}" for s in maps]}), flush=True)
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"error: --maps: {args.maps} must be at least 1")
     relays = parse_counts(args.relays, "--relays", least=1)
     roots = [_checkout(args.old, "old"), _checkout(args.new, "new")]
-    workers = [subprocess.Popen([sys.executable, "-c", _WORKER, str(root), str(args.seed), str(args.maps),
+    workers = [subprocess.Popen([sys.executable, "-c", _WORKER, str(args.seed), str(args.maps),
                                  json.dumps(relays)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                                 cwd=root, env=_env(root)) for root in roots]
     try:
@@ -83,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
             if not line:
                 raise SystemExit(f"error: the worker for {root} ended before it was ready (its error is above)")
             ready = json.loads(line)
+            if not Path(ready["ready"]).resolve().is_relative_to(root):
+                raise SystemExit(f"error: the worker for {root} imported {ready['ready']}, another copy")
             counts.append(ready["maps"])
             names = ready["names"]
         times: list[list[tuple[float, float, float]]] = [[], []]
