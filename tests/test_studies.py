@@ -122,6 +122,7 @@ def test_bench_bounds_prints_each_certificate_and_finds_none_above_the_reference
     assert bad.returncode != 0 and "--sweeps" in bad.stderr
 
 
+@pytest.mark.slow  # two worker processes that load the learned start (about 8 s)
 def test_bench_compare_of_a_checkout_with_itself_gives_the_same_chains(capsys):
     from studies import bench_compare
 
